@@ -1,0 +1,65 @@
+"""musculax: differentiable musculoskeletal simulation with inertial musculotendons.
+
+Pipeline: ``kinematics`` → ``paths`` (path points, mass points) → ``dynamics``
+→ ``integrators``. A :class:`Model` is a static pytree; every algorithm is a
+pure JAX function of ``(model, state…)``. Float64 is enabled on import.
+"""
+
+import jax as _jax
+
+_jax.config.update("jax_enable_x64", True)
+
+from .errors import ModelError, MotionError  # noqa: E402
+from .model import (  # noqa: E402
+    Body,
+    Coordinate,
+    Coupler,
+    Frame,
+    Joint,
+    Model,
+    ModelBuilder,
+    Muscle,
+    PathPoint,
+    build_model,
+)
+from .joints import TransformAxis  # noqa: E402
+from .joints.functions import (  # noqa: E402
+    Constant,
+    CubicSpline,
+    Linear,
+    Multiplier,
+    PiecewisePolynomial,
+    Polynomial,
+    Product,
+)
+from .kinematics import Kinematics, body_transforms, forward_kinematics  # noqa: E402
+from .paths import (  # noqa: E402
+    length_jacobian,
+    mass_point_positions,
+    moment_arms,
+    muscle_lengths,
+)
+from .dynamics import (  # noqa: E402
+    bias_force,
+    forward_dynamics,
+    inverse_dynamics,
+    kinetic_energy,
+    mass_matrix,
+    muscle_generalized_forces,
+    potential_energy,
+    total_energy,
+)
+from .integrators import State, Trajectory, simulate  # noqa: E402
+from . import models  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Body", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
+    "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "Multiplier", "Muscle",
+    "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "State", "Trajectory",
+    "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
+    "forward_kinematics", "inverse_dynamics", "kinetic_energy", "length_jacobian",
+    "mass_matrix", "mass_point_positions", "models", "moment_arms", "muscle_generalized_forces",
+    "muscle_lengths", "potential_energy", "simulate", "total_energy",
+]

@@ -1,0 +1,9 @@
+"""Exceptions raised by musculax."""
+
+
+class ModelError(ValueError):
+    """A model description is invalid; the message names the offending element."""
+
+
+class MotionError(ValueError):
+    """A motion or storage file is invalid; the message names the column or row."""

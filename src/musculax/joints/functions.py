@@ -1,0 +1,294 @@
+"""Scalar functions of coordinates: the building blocks of custom joints and couplers.
+
+A user describes a function with the small dataclasses below; the model
+builder compiles every function of a model into one padded
+:class:`FunctionTable`, and :func:`evaluate` computes all of them at once with
+their first and second derivatives (analytically, never by autodiff), so the
+kinematics stays exact and vectorised (METHOD §3, complex joints).
+
+Every function is a product of *factors*, each a piecewise polynomial of one
+input, times a scale. Constants, linear functions, polynomials and cubic
+splines are single factors; :class:`Multiplier` scales one; :class:`Product`
+multiplies several (each may read a different coordinate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import ModelError
+
+
+# ---------------------------------------------------------------- user specs
+@dataclasses.dataclass(frozen=True)
+class Constant:
+    """``f(x) = value``."""
+
+    value: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Linear:
+    """``f(x) = slope · x + intercept``."""
+
+    slope: float = 1.0
+    intercept: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Polynomial:
+    """``f(x) = Σ c_i x^(n-i)``: coefficients from highest to lowest order (as OpenSim, numpy.polyval)."""
+
+    coefficients: Sequence[float]
+
+
+@dataclasses.dataclass(frozen=True)
+class PiecewisePolynomial:
+    """General piecewise polynomial of one input.
+
+    ``breaks`` (S-1,) strictly increasing interior breakpoints; segment ``s``
+    covers ``[breaks[s-1], breaks[s])`` (the first and last are unbounded) and is
+    ``Σ_k coeffs[s][k] (x - anchors[s])^k`` (ascending powers).
+    """
+
+    breaks: Sequence[float]
+    anchors: Sequence[float]
+    coeffs: Sequence[Sequence[float]]
+
+
+@dataclasses.dataclass(frozen=True)
+class CubicSpline:
+    """Natural cubic spline through knots ``(x, y)``, linear extrapolation outside.
+
+    The extrapolation continues the end slopes, so the function is C² everywhere
+    (natural end conditions have zero curvature at the ends).
+    """
+
+    x: Sequence[float]
+    y: Sequence[float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Multiplier:
+    """``f(x) = scale · function(x)`` (OpenSim's MultiplierFunction)."""
+
+    function: object
+    scale: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Product:
+    """``f(x_1, …, x_n) = Π_i factors[i](x_i)``.
+
+    Where a product is bound to several coordinates, factor ``i`` reads
+    coordinate ``i``; bound to one coordinate, every factor reads it.
+    """
+
+    factors: Sequence[object]
+
+
+# ------------------------------------------------------------ compilation
+def _natural_spline_pieces(x, y):
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    if x.ndim != 1 or x.shape != y.shape or x.size < 2:
+        raise ValueError("spline needs two equal-length 1-D knot arrays with at least 2 knots")
+    if np.any(np.diff(x) <= 0):
+        raise ValueError("spline knots must be strictly increasing")
+    if x.size == 2:
+        s = (y[1] - y[0]) / (x[1] - x[0])
+        return PiecewisePolynomial([], [x[0]], [[y[0], s]])
+    from scipy.interpolate import CubicSpline as _CS
+
+    cs = _CS(x, y, bc_type="natural")
+    c = cs.c  # (4, n-1), highest power first
+    pieces = [[y[0], float(cs(x[0], 1))]]
+    pieces += [[c[3, i], c[2, i], c[1, i], c[0, i]] for i in range(x.size - 1)]
+    pieces.append([y[-1], float(cs(x[-1], 1))])
+    anchors = [x[0], *x[:-1], x[-1]]
+    return PiecewisePolynomial(list(x), anchors, pieces)
+
+
+def _as_piecewise(f) -> PiecewisePolynomial:
+    if isinstance(f, Constant):
+        return PiecewisePolynomial([], [0.0], [[float(f.value)]])
+    if isinstance(f, Linear):
+        return PiecewisePolynomial([], [0.0], [[float(f.intercept), float(f.slope)]])
+    if isinstance(f, Polynomial):
+        c = [float(v) for v in f.coefficients][::-1] or [0.0]
+        return PiecewisePolynomial([], [0.0], [c])
+    if isinstance(f, CubicSpline):
+        return _natural_spline_pieces(f.x, f.y)
+    if isinstance(f, PiecewisePolynomial):
+        return f
+    if hasattr(f, "to_piecewise"):
+        return f.to_piecewise()
+    raise ValueError(f"unsupported function {type(f).__name__}")
+
+
+def flatten(f, n_inputs: int):
+    """Flatten a function spec into ``(scale, [(PiecewisePolynomial, input slot)])``."""
+    if isinstance(f, Multiplier):
+        scale, factors = flatten(f.function, n_inputs)
+        return scale * float(f.scale), factors
+    if isinstance(f, Product):
+        if n_inputs not in (1, len(f.factors)):
+            raise ValueError(
+                f"a product of {len(f.factors)} factors is bound to {n_inputs} coordinates"
+            )
+        scale, out = 1.0, []
+        for i, g in enumerate(f.factors):
+            s, fac = flatten(g, 1)
+            slot = 0 if n_inputs == 1 else i
+            scale *= s
+            out += [(pp, slot) for pp, _ in fac]
+        return scale, out
+    if n_inputs > 1:
+        raise ValueError(f"{type(f).__name__} takes one coordinate, got {n_inputs}")
+    return 1.0, [(_as_piecewise(f), 0)]
+
+
+def _check_pp(pp: PiecewisePolynomial):
+    b = np.asarray(pp.breaks, float)
+    s = len(pp.coeffs)
+    if len(pp.anchors) != s or b.size != s - 1:
+        raise ValueError("piecewise polynomial needs len(anchors) == len(coeffs) == len(breaks)+1")
+    if np.any(np.diff(b) <= 0):
+        raise ValueError("breakpoints must be strictly increasing")
+    vals = np.concatenate([b, np.asarray(pp.anchors, float), np.concatenate([np.asarray(c, float) for c in pp.coeffs])])
+    if not np.all(np.isfinite(vals)):
+        raise ValueError("function parameters must be finite")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class FunctionTable:
+    """All scalar functions of one stage, padded to common sizes.
+
+    ``n_out`` functions of P factors, S segments, degree D:
+    ``slot`` (n_out, P) input index per factor; ``breaks`` (n_out, P, S-1)
+    padded with +inf; ``anchors`` (n_out, P, S); ``coeffs`` (n_out, P, S, D+1)
+    ascending powers; ``scale`` (n_out,).
+    """
+
+    slot: jax.Array
+    breaks: jax.Array
+    anchors: jax.Array
+    coeffs: jax.Array
+    scale: jax.Array
+
+
+def build_table(entries, n_in: int) -> FunctionTable:
+    """``entries``: list of ``(scale, [(PiecewisePolynomial, input index)])``."""
+    n_out = len(entries)
+    for _, factors in entries:
+        for pp, slot in factors:
+            _check_pp(pp)
+            if not 0 <= slot < n_in:
+                raise ValueError("function input out of range")
+    P = max([1] + [len(f) for _, f in entries])
+    S = max([1] + [len(pp.coeffs) for _, f in entries for pp, _ in f])
+    D = max([0] + [len(c) - 1 for _, f in entries for pp, _ in f for c in pp.coeffs])
+    slot = np.zeros((n_out, P), np.int32)
+    breaks = np.full((n_out, P, max(S - 1, 0)), np.inf)
+    anchors = np.zeros((n_out, P, S))
+    coeffs = np.zeros((n_out, P, S, D + 1))
+    coeffs[..., 0] = 1.0  # padded factors are the constant 1
+    scale = np.zeros(n_out)
+    for o, (sc, factors) in enumerate(entries):
+        scale[o] = sc
+        for p, (pp, s) in enumerate(factors):
+            slot[o, p] = s
+            nb = len(pp.breaks)
+            breaks[o, p, :nb] = pp.breaks
+            coeffs[o, p] = 0.0
+            coeffs[o, p, :, 0] = 1.0
+            for k, (a, c) in enumerate(zip(pp.anchors, pp.coeffs)):
+                anchors[o, p, k] = a
+                coeffs[o, p, k, :] = 0.0
+                coeffs[o, p, k, : len(c)] = c
+            # unused trailing segments are never selected (their breaks are +inf)
+    return FunctionTable(
+        jnp.asarray(slot), jnp.asarray(breaks), jnp.asarray(anchors), jnp.asarray(coeffs), jnp.asarray(scale)
+    )
+
+
+# ------------------------------------------------------------- evaluation
+def _factor_values(table: FunctionTable, xf):
+    """Value, first and second derivative of every factor at inputs ``xf`` (n_out, P)."""
+    seg = jnp.sum(xf[..., None] >= table.breaks, axis=-1)
+    a = jnp.take_along_axis(table.anchors, seg[..., None], axis=-1)[..., 0]
+    c = jnp.take_along_axis(table.coeffs, seg[..., None, None], axis=-2)[..., 0, :]
+    u = xf - a
+    D = c.shape[-1] - 1
+    k = jnp.arange(D + 1, dtype=u.dtype)
+    powers = [jnp.ones_like(u)]
+    for _ in range(D):
+        powers.append(powers[-1] * u)
+    pw = jnp.stack(powers, -1)  # u^0 … u^D
+    v = jnp.sum(c * pw, -1)
+    if D >= 1:
+        dv = jnp.sum((k[1:] * c[..., 1:]) * pw[..., :-1], -1)
+    else:
+        dv = jnp.zeros_like(u)
+    if D >= 2:
+        ddv = jnp.sum((k[2:] * (k[2:] - 1) * c[..., 2:]) * pw[..., :-2], -1)
+    else:
+        ddv = jnp.zeros_like(u)
+    return v, dv, ddv
+
+
+def evaluate(table: FunctionTable, x, xd, xdd_bias):
+    """Evaluate all functions and their time derivatives.
+
+    Args: ``x``, ``xd`` (n_in,) inputs and their rates; ``xdd_bias`` (n_in,) the
+    inputs' second time derivative at zero acceleration of the independent
+    coordinates.
+    Returns ``(y, jac, yd, ydd_bias)``: values (n_out,), Jacobian ∂y/∂x
+    (n_out, n_in), rates ``jac @ xd`` and second time derivative at zero
+    independent acceleration ``xdᵀ (∂²y/∂x²) xd + jac @ xdd_bias``.
+    """
+    n_in = x.shape[0]
+    xf = x[table.slot]
+    v, dv, ddv = _factor_values(table, xf)
+    P = v.shape[-1]
+    eye = jnp.eye(P, dtype=bool)
+    # products over all factors except p (and except p, r): no division, safe at zeros
+    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)  # (n_out, P)
+    y = table.scale * jnp.prod(v, -1)
+    g = table.scale[:, None] * dv * ex1  # ∂y/∂x_p
+    onehot = jax.nn.one_hot(table.slot, n_in, dtype=x.dtype)  # (n_out, P, n_in)
+    jac = jnp.einsum("op,opi->oi", g, onehot)
+    xfd = xd[table.slot]
+    yd = jnp.sum(g * xfd, -1)
+    # Hessian over factor inputs: diagonal f_p'' Π_{r≠p}; off-diagonal f_p' f_r' Π_{others}
+    mask2 = eye[:, None, :] | eye[None, :, :]  # (P, P, P): factor t excluded when t∈{p,r}
+    ex2 = jnp.prod(jnp.where(mask2[None], 1.0, v[:, None, None, :]), -1)  # (n_out, P, P)
+    off = dv[:, :, None] * dv[:, None, :] * ex2
+    hess = table.scale[:, None, None] * jnp.where(eye[None], (ddv * ex1)[:, :, None] * eye[None], off)
+    ydd = jnp.einsum("opr,op,or->o", hess, xfd, xfd) + jnp.sum(g * xdd_bias[table.slot], -1)
+    return y, jac, yd, ydd
+
+
+def evaluate_values(table: FunctionTable, x):
+    """Values only, (n_out,)."""
+    v, _, _ = _factor_values(table, x[table.slot])
+    return table.scale * jnp.prod(v, -1)
+
+
+def check_function(f, where: str, n_inputs: int = 1):
+    """Flatten ``f`` or raise ModelError naming ``where``."""
+    try:
+        scale, factors = flatten(f, n_inputs)
+        for pp, _ in factors:
+            _check_pp(pp)
+        if not np.isfinite(scale):
+            raise ValueError("scale must be finite")
+    except (ValueError, TypeError) as e:
+        raise ModelError(f"{where}: {e}") from None
+    return scale, factors

@@ -1,0 +1,631 @@
+"""Model description, validation and the static :class:`Model` pytree.
+
+A model is described with plain dataclasses (:class:`Body`, :class:`Joint`,
+:class:`Coordinate`, :class:`Coupler`, :class:`Muscle`), gathered by a
+:class:`ModelBuilder`, validated once and compiled into an immutable
+:class:`Model`: a JAX pytree of padded arrays plus static names and tree
+structure. Every algorithm is a pure function of ``(model, q, …)``.
+
+Units: SI throughout (kg, m, s, rad, N). Inertias are about the centre of
+mass in body axes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import joints as _joints
+from .errors import ModelError
+from .joints import functions as _fn
+
+GROUND = "ground"
+
+
+# --------------------------------------------------------------- descriptions
+@dataclasses.dataclass(frozen=True)
+class Frame:
+    """A frame fixed on a body: ``translation`` (m) and ``rotation``, body-fixed
+    X-Y-Z Euler angles (rad), OpenSim's convention for offset frames."""
+
+    translation: Sequence[float] = (0.0, 0.0, 0.0)
+    rotation: Sequence[float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Body:
+    """A rigid body. ``inertia``: (Ixx, Iyy, Izz, Ixy, Ixz, Iyz) or a 3×3 matrix, kg·m², about the COM."""
+
+    name: str
+    mass: float
+    com: Sequence[float] = (0.0, 0.0, 0.0)
+    inertia: Sequence = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Coordinate:
+    """A generalized coordinate.
+
+    ``range`` (lower, upper) in rad or m; ``locked`` coordinates are held at
+    ``default`` and removed from the state; ``damping`` (N·m·s/rad or N·s/m)
+    and ``stiffness`` (N·m/rad or N/m) act about ``rest`` (default: ``default``).
+    """
+
+    name: str
+    default: float = 0.0
+    range: Sequence[float] = (-math.inf, math.inf)
+    locked: bool = False
+    clamped: bool = False
+    damping: float = 0.0
+    stiffness: float = 0.0
+    rest: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Joint:
+    """A joint connecting ``child`` to ``parent``.
+
+    ``kind``: weld, revolute (pin), prismatic (slider), universal, spherical
+    (ball, gimbal: body-fixed X-Y-Z angles), planar (rz, tx, ty), free (rx, ry,
+    rz, tx, ty, tz) or custom. ``coordinates``: names or :class:`Coordinate`
+    objects, in the kind's order. ``axis``: rotation axis of a revolute joint
+    (default z) or sliding axis of a prismatic one (default x), in the parent
+    frame. Custom joints give ``rotations`` and ``translations``: three
+    :class:`~musculax.joints.TransformAxis` each.
+    """
+
+    name: str
+    kind: str
+    parent: str
+    child: str
+    parent_frame: Frame = Frame()
+    child_frame: Frame = Frame()
+    coordinates: Sequence = ()
+    axis: Sequence[float] | None = None
+    rotations: Sequence = ()
+    translations: Sequence = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class Coupler:
+    """A dependent coordinate ``dependent = function(independent…)``, eliminated from the state."""
+
+    name: str
+    dependent: str
+    independent: Sequence[str]
+    function: object
+
+
+@dataclasses.dataclass(frozen=True)
+class PathPoint:
+    """A point of a muscle path fixed on ``body`` at ``location`` (m, body coordinates)."""
+
+    body: str
+    location: Sequence[float]
+
+
+@dataclasses.dataclass(frozen=True)
+class Muscle:
+    """A musculotendon.
+
+    ``path``: origin … insertion as :class:`PathPoint` or ``(body, (x, y, z))``.
+    Straight-line (Type I) muscles have two points. ``mass`` (kg, 0 for a
+    massless muscle) is spread over ``mass_points`` point masses at material
+    fractions ``alphas`` (default midpoint rule ``(k + ½)/K``, METHOD §4) with
+    weights ``weights`` (default equal). Hill-model parameters
+    (``max_isometric_force`` N, ``optimal_fiber_length`` m,
+    ``tendon_slack_length`` m, ``pennation_angle`` rad) are stored for the
+    muscle models; ``params`` keeps anything else.
+    """
+
+    name: str
+    path: Sequence
+    mass: float = 0.0
+    mass_points: int = 10
+    alphas: Sequence[float] | None = None
+    weights: Sequence[float] | None = None
+    max_isometric_force: float = 1000.0
+    optimal_fiber_length: float = 0.1
+    tendon_slack_length: float = 0.1
+    pennation_angle: float = 0.0
+    params: Mapping = dataclasses.field(default_factory=dict)
+
+
+# ----------------------------------------------------------------- the model
+def _static(**kw):
+    return dataclasses.field(metadata={"static": True}, **kw)
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Static, immutable model: a JAX pytree (arrays are leaves, names and tree structure are static).
+
+    Shapes: nb bodies including ground (index 0), nq independent coordinates,
+    nf all coordinates (independent, dependent and locked), nm muscles, P path
+    points per muscle (padded), K mass points per muscle (padded).
+    """
+
+    # bodies (nb,)
+    body_mass: jax.Array
+    body_com: jax.Array  # (nb, 3)
+    body_inertia: jax.Array  # (nb, 3, 3) about the COM
+    parent: jax.Array  # (nb,) int, parent of ground is 0
+    # joints, indexed by child body (ground row is the identity weld)
+    parent_frame_R: jax.Array  # (nb, 3, 3)
+    parent_frame_p: jax.Array  # (nb, 3)
+    child_frame_R: jax.Array
+    child_frame_p: jax.Array
+    rot_axes: jax.Array  # (nb, 3, 3), rows
+    trans_axes: jax.Array  # (nb, 3, 3), rows
+    coordinate_map: _fn.FunctionTable  # q (nq,) -> all coordinates (nf,)
+    spatial_map: _fn.FunctionTable  # all coordinates -> θ (nb*6,)
+    # coordinates (nq,)
+    q_default: jax.Array
+    q_lower: jax.Array
+    q_upper: jax.Array
+    damping: jax.Array
+    stiffness: jax.Array
+    q_rest: jax.Array
+    gravity: jax.Array  # (3,)
+    # muscles
+    path_body: jax.Array  # (nm, P) int
+    path_location: jax.Array  # (nm, P, 3)
+    path_mask: jax.Array  # (nm, P) bool
+    mp_alpha: jax.Array  # (nm, K) material fractions
+    mp_mass: jax.Array  # (nm, K) kg, 0 for padding and massless muscles
+    max_isometric_force: jax.Array  # (nm,)
+    optimal_fiber_length: jax.Array
+    tendon_slack_length: jax.Array
+    pennation_angle: jax.Array
+    # static structure
+    body_names: tuple = _static()
+    coordinate_names: tuple = _static()
+    all_coordinate_names: tuple = _static()
+    joint_names: tuple = _static()
+    muscle_names: tuple = _static()
+    levels: tuple = _static()  # body indices per tree depth (depth ≥ 1)
+    info: tuple = _static(default=())  # free-form (key, value) pairs for summary()
+
+    # ------------------------------------------------------------- sizes
+    @property
+    def nq(self) -> int:
+        return len(self.coordinate_names)
+
+    @property
+    def nb(self) -> int:
+        return len(self.body_names)
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.muscle_names)
+
+    @property
+    def muscle_mass(self):
+        """Total mass of each muscle (nm,), kg."""
+        return jnp.sum(self.mp_mass, -1)
+
+    def total_mass(self) -> float:
+        return float(jnp.sum(self.body_mass) + jnp.sum(self.mp_mass))
+
+    def with_muscle_mass(self, mass) -> "Model":
+        """A copy whose muscles have total masses ``mass`` (nm,) kg, same point fractions and weights."""
+        mass = jnp.broadcast_to(jnp.asarray(mass, self.mp_mass.dtype), (self.n_muscles,))
+        tot = jnp.sum(self.mp_mass, -1, keepdims=True)
+        nk = jnp.sum(self.mp_alpha > 0, -1, keepdims=True)
+        w = jnp.where(tot > 0, self.mp_mass / jnp.where(tot > 0, tot, 1.0), (self.mp_alpha > 0) / nk)
+        return dataclasses.replace(self, mp_mass=w * mass[:, None])
+
+    def index(self, kind: str, name: str) -> int:
+        names = {"body": self.body_names, "coordinate": self.coordinate_names, "muscle": self.muscle_names}[kind]
+        try:
+            return names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown {kind} {name!r}; known: {', '.join(names)}") from None
+
+    def summary(self) -> str:
+        lines = [
+            f"bodies      {self.nb - 1} (+ground), total body mass {float(jnp.sum(self.body_mass)):.4f} kg",
+            f"coordinates {self.nq}: {', '.join(self.coordinate_names)}",
+            f"muscles     {self.n_muscles}, total muscle mass {float(jnp.sum(self.mp_mass)):.4f} kg",
+            f"total mass  {self.total_mass():.6f} kg",
+        ]
+        for k, v in self.info:
+            lines.append(f"{k:<11} {v}")
+        return "\n".join(lines)
+
+
+_meta = [f.name for f in dataclasses.fields(Model) if f.metadata.get("static")]
+_data = [f.name for f in dataclasses.fields(Model) if not f.metadata.get("static")]
+jax.tree_util.register_dataclass(Model, data_fields=_data, meta_fields=_meta)
+
+
+# ---------------------------------------------------------------- building
+def euler_xyz(angles) -> np.ndarray:
+    """Rotation matrix of body-fixed X-Y-Z Euler angles (rad)."""
+    out = np.eye(3)
+    for k, ang in enumerate(np.asarray(angles, float)):
+        c, s = np.cos(ang), np.sin(ang)
+        i, j = [(1, 2), (2, 0), (0, 1)][k]
+        r = np.eye(3)
+        r[i, i] = r[j, j] = c
+        r[i, j], r[j, i] = -s, s
+        out = out @ r
+    return out
+
+
+def _vec(x, n, where):
+    try:
+        a = np.asarray(x, float).reshape(n)
+    except (ValueError, TypeError):
+        raise ModelError(f"{where}: expected {n} numbers, got {x!r}") from None
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f"{where}: non-finite value {a.tolist()}")
+    return a
+
+
+def _inertia_matrix(inertia, where):
+    a = np.asarray(inertia, float)
+    if a.shape == (6,):
+        xx, yy, zz, xy, xz, yz = a
+        a = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    elif a.shape != (3, 3):
+        raise ModelError(f"{where}: inertia must be 6 numbers (Ixx Iyy Izz Ixy Ixz Iyz) or 3x3")
+    if not np.all(np.isfinite(a)):
+        raise ModelError(f"{where}: non-finite inertia")
+    if not np.allclose(a, a.T, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max())):
+        raise ModelError(f"{where}: inertia matrix is not symmetric")
+    ev = np.linalg.eigvalsh(a)
+    if ev.min() <= 0:
+        raise ModelError(f"{where}: inertia is not positive definite (principal moments {ev.tolist()})")
+    return a
+
+
+class ModelBuilder:
+    """Collects a model description and builds a validated :class:`Model`.
+
+    >>> b = ModelBuilder(gravity=(0, -9.81, 0))
+    >>> b.add_body(Body("link", 1.0, (0, -0.5, 0), (0.1, 0.01, 0.1, 0, 0, 0)))
+    >>> b.add_joint(Joint("hinge", "revolute", "ground", "link", coordinates=["theta"]))
+    >>> model = b.build()
+    """
+
+    def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model"):
+        self.name = name
+        self.gravity = gravity
+        self.bodies: list[Body] = []
+        self.joints: list[Joint] = []
+        self.couplers: list[Coupler] = []
+        self.muscles: list[Muscle] = []
+        self.info: list = []
+
+    def add_body(self, body: Body) -> "ModelBuilder":
+        self.bodies.append(body)
+        return self
+
+    def add_joint(self, joint: Joint) -> "ModelBuilder":
+        self.joints.append(joint)
+        return self
+
+    def add_coupler(self, coupler: Coupler) -> "ModelBuilder":
+        self.couplers.append(coupler)
+        return self
+
+    def add_muscle(self, muscle: Muscle) -> "ModelBuilder":
+        self.muscles.append(muscle)
+        return self
+
+    def build(self) -> Model:
+        return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name)
+
+
+def _bodies(bodies):
+    names = [GROUND]
+    mass, com, inertia = [0.0], [np.zeros(3)], [np.zeros((3, 3))]
+    for b in bodies:
+        where = f"body {b.name!r}"
+        if not isinstance(b.name, str) or not b.name:
+            raise ModelError(f"body name must be a non-empty string, got {b.name!r}")
+        if b.name in names:
+            raise ModelError(f"{where}: duplicate body name" + (" (ground is reserved)" if b.name == GROUND else ""))
+        m = float(b.mass)
+        if not np.isfinite(m) or m <= 0:
+            raise ModelError(f"{where}: mass must be positive and finite, got {b.mass!r}")
+        names.append(b.name)
+        mass.append(m)
+        com.append(_vec(b.com, 3, f"{where} com"))
+        inertia.append(_inertia_matrix(b.inertia, where))
+    return names, np.array(mass), np.array(com), np.array(inertia)
+
+
+def _joint_axes(j: Joint, coords: list[Coordinate], where):
+    kind = _joints.canonical_kind(j.kind)
+    if kind not in _joints.JOINT_DOFS:
+        raise ModelError(f"{where}: unknown joint kind {j.kind!r} (known: {', '.join(_joints.JOINT_DOFS)})")
+    names = [c.name for c in coords]
+    if kind == "custom":
+        if len(j.rotations) != 3 or len(j.translations) != 3:
+            raise ModelError(f"{where}: a custom joint needs 3 rotations and 3 translations")
+        rot, tra = list(j.rotations), list(j.translations)
+    else:
+        n = _joints.JOINT_DOFS[kind]
+        if len(names) != n:
+            raise ModelError(f"{where}: a {kind} joint has {n} coordinates, got {len(names)}")
+        if j.rotations or j.translations:
+            raise ModelError(f"{where}: only custom joints take rotations/translations")
+        rot, tra = _joints.standard_axes(kind, names, j.axis)
+    axes = []
+    for k, ta in enumerate(rot + tra):
+        label = f"{where} {'rotation' if k < 3 else 'translation'}{k % 3 + 1}"
+        a = _vec(ta.axis if ta.axis is not None else (np.eye(3)[k % 3]), 3, f"{label} axis")
+        nrm = np.linalg.norm(a)
+        if nrm < 1e-12:
+            raise ModelError(f"{label}: zero axis")
+        axes.append(a / nrm)
+    rot_axes, tra_axes = np.array(axes[:3]), np.array(axes[3:])
+    for label, ax in (("rotation", rot_axes), ("translation", tra_axes)):
+        if kind == "custom" and abs(np.linalg.det(ax)) < 1e-9:
+            raise ModelError(f"{where}: {label} axes are not independent")
+    return rot + tra, rot_axes, tra_axes
+
+
+def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model") -> Model:
+    """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`)."""
+    body_names, mass, com, inertia = _bodies(bodies)
+    nb = len(body_names)
+    bidx = {n: i for i, n in enumerate(body_names)}
+
+    # ---- joints and tree
+    parent = np.zeros(nb, np.int32)
+    joint_of = [None] * nb
+    for j in joints:
+        where = f"joint {j.name!r}"
+        for role, b in (("parent", j.parent), ("child", j.child)):
+            if b not in bidx:
+                raise ModelError(f"{where}: {role} body {b!r} does not exist")
+        c = bidx[j.child]
+        if c == 0:
+            raise ModelError(f"{where}: ground cannot be a child")
+        if joint_of[c] is not None:
+            raise ModelError(f"{where}: body {j.child!r} already has joint {joint_of[c].name!r}")
+        if j.parent == j.child:
+            raise ModelError(f"{where}: joins body {j.child!r} to itself")
+        joint_of[c] = j
+        parent[c] = bidx[j.parent]
+    for i in range(1, nb):
+        if joint_of[i] is None:
+            raise ModelError(f"body {body_names[i]!r} has no joint connecting it to the tree")
+    depth = np.full(nb, -1)
+    depth[0] = 0
+    for i in range(1, nb):
+        chain, k = [], i
+        while depth[k] < 0:
+            if k in chain:
+                cyc = " -> ".join(body_names[x] for x in chain[chain.index(k):] + [k])
+                raise ModelError(f"joint cycle: {cyc}")
+            chain.append(k)
+            k = parent[k]
+        for x in reversed(chain):
+            depth[x] = depth[parent[x]] + 1
+    levels = tuple(tuple(int(i) for i in np.nonzero(depth == d)[0]) for d in range(1, depth.max() + 1))
+
+    # ---- coordinates
+    coords: list[Coordinate] = []
+    joint_coords = {}
+    for i in range(1, nb):
+        j = joint_of[i]
+        cl = []
+        for c in j.coordinates:
+            c = Coordinate(c) if isinstance(c, str) else c
+            cl.append(c)
+        joint_coords[i] = cl
+        coords += cl
+    all_names = [c.name for c in coords]
+    for n in all_names:
+        if all_names.count(n) > 1:
+            raise ModelError(f"coordinate {n!r} is defined by more than one joint")
+    cidx = {n: k for k, n in enumerate(all_names)}
+    for c in coords:
+        where = f"coordinate {c.name!r}"
+        vals = [c.default, c.damping, c.stiffness] + ([c.rest] if c.rest is not None else [])
+        if not all(np.isfinite(float(v)) for v in vals):
+            raise ModelError(f"{where}: non-finite default, damping, stiffness or rest value")
+        lo, hi = (float(v) for v in c.range)
+        if np.isnan(lo) or np.isnan(hi) or lo > hi:
+            raise ModelError(f"{where}: invalid range {tuple(c.range)}")
+        if c.damping < 0 or c.stiffness < 0:
+            raise ModelError(f"{where}: damping and stiffness must be non-negative")
+
+    dependent = {}
+    for cp in couplers:
+        where = f"coupler {cp.name!r}"
+        for n in [cp.dependent, *cp.independent]:
+            if n not in cidx:
+                raise ModelError(f"{where}: unknown coordinate {n!r}")
+        if cp.dependent in dependent:
+            raise ModelError(f"{where}: coordinate {cp.dependent!r} is already dependent")
+        if cp.dependent in cp.independent:
+            raise ModelError(f"{where}: coordinate {cp.dependent!r} depends on itself")
+        dependent[cp.dependent] = (cp, _fn.check_function(cp.function, where, len(cp.independent)))
+    for cp in couplers:
+        for n in cp.independent:
+            if n in dependent:
+                raise ModelError(f"coupler {cp.name!r}: independent coordinate {n!r} is itself dependent (chains are not supported)")
+            if coords[cidx[n]].locked:
+                raise ModelError(f"coupler {cp.name!r}: independent coordinate {n!r} is locked")
+
+    indep = [c for c in coords if c.name not in dependent and not c.locked]
+    qidx = {c.name: k for k, c in enumerate(indep)}
+    entries1 = []
+    for c in coords:
+        if c.name in dependent:
+            cp, (sc, factors) = dependent[c.name]
+            entries1.append((sc, [(pp, qidx[cp.independent[s]]) for pp, s in factors]))
+        elif c.locked:
+            entries1.append((1.0, [(_fn.PiecewisePolynomial([], [0.0], [[float(c.default)]]), 0)]))
+        else:
+            entries1.append((1.0, [(_fn.PiecewisePolynomial([], [0.0], [[0.0, 1.0]]), qidx[c.name])]))
+    n_in1 = max(len(indep), 1)
+
+    # ---- spatial functions and frames
+    entries2 = [(0.0, [])] * 6
+    rot_axes = [np.eye(3)]
+    tra_axes = [np.eye(3)]
+    pf_R, pf_p, cf_R, cf_p = [np.eye(3)], [np.zeros(3)], [np.eye(3)], [np.zeros(3)]
+    for i in range(1, nb):
+        j = joint_of[i]
+        where = f"joint {j.name!r}"
+        comps, ra, ta = _joint_axes(j, joint_coords[i], where)
+        rot_axes.append(ra)
+        tra_axes.append(ta)
+        for k, comp in enumerate(comps):
+            label = f"{where} {'rotation' if k < 3 else 'translation'}{k % 3 + 1}"
+            cn = list(comp.coordinates)
+            for n in cn:
+                if n not in cidx:
+                    raise ModelError(f"{label}: unknown coordinate {n!r}")
+            f = comp.function
+            if f is None:
+                f = _fn.Linear() if len(cn) == 1 else _fn.Constant(0.0)
+            if not cn:
+                if not isinstance(f, _fn.Constant):
+                    raise ModelError(f"{label}: a non-constant function needs a coordinate")
+                sc, factors = _fn.check_function(f, label, 1)
+                entries2.append((sc, [(pp, 0) for pp, _ in factors]))
+            else:
+                sc, factors = _fn.check_function(f, label, len(cn))
+                entries2.append((sc, [(pp, cidx[cn[s]]) for pp, s in factors]))
+        for frame, Rl, pl, label in ((j.parent_frame, pf_R, pf_p, "parent_frame"), (j.child_frame, cf_R, cf_p, "child_frame")):
+            pl.append(_vec(frame.translation, 3, f"{where} {label} translation"))
+            Rl.append(euler_xyz(_vec(frame.rotation, 3, f"{where} {label} rotation")))
+    if not all_names:
+        entries2 = [(sc, []) for sc, _ in entries2]
+
+    try:
+        cmap = _fn.build_table(entries1 if all_names else [(0.0, [])], n_in1)
+        smap = _fn.build_table(entries2, max(len(all_names), 1))
+    except ValueError as e:  # pragma: no cover - checked above per element
+        raise ModelError(str(e)) from None
+
+    # ---- coordinate arrays
+    def arr(fn):
+        return np.array([fn(c) for c in indep], float).reshape(len(indep))
+
+    q_default = arr(lambda c: c.default)
+    for c in indep:
+        lo, hi = c.range
+        if not lo <= c.default <= hi:
+            raise ModelError(f"coordinate {c.name!r}: default {c.default} outside range {tuple(c.range)}")
+
+    # ---- muscles
+    muscle_names = []
+    P = max([2] + [len(m.path) for m in muscles])
+    K = max([1] + [int(m.mass_points) if isinstance(m.mass_points, (int, np.integer)) else 1 for m in muscles])
+    nm = len(muscles)
+    pb = np.zeros((nm, P), np.int32)
+    pl = np.zeros((nm, P, 3))
+    pm = np.zeros((nm, P), bool)
+    alpha = np.zeros((nm, K))
+    mpm = np.zeros((nm, K))
+    hill = np.zeros((nm, 4))
+    for mi, m in enumerate(muscles):
+        where = f"muscle {m.name!r}"
+        if not isinstance(m.name, str) or not m.name or m.name in muscle_names:
+            raise ModelError(f"{where}: muscle names must be unique non-empty strings")
+        muscle_names.append(m.name)
+        if len(m.path) < 2:
+            raise ModelError(f"{where}: a path needs an origin and an insertion")
+        if len(m.path) > 2:
+            raise ModelError(f"{where}: path points between origin and insertion are not supported yet (Type I only)")
+        for k, pt in enumerate(m.path):
+            pt = pt if isinstance(pt, PathPoint) else PathPoint(*pt)
+            label = f"{where} point {k} ({'origin' if k == 0 else 'insertion' if k == len(m.path) - 1 else 'path point'})"
+            if pt.body not in bidx:
+                raise ModelError(f"{label}: unknown body {pt.body!r}")
+            pb[mi, k] = bidx[pt.body]
+            pl[mi, k] = _vec(pt.location, 3, label)
+            pm[mi, k] = True
+        mass_m = float(m.mass)
+        if not np.isfinite(mass_m) or mass_m < 0:
+            raise ModelError(f"{where}: mass must be finite and non-negative, got {m.mass!r}")
+        nk = m.mass_points
+        if not isinstance(nk, (int, np.integer)) or nk < 1:
+            raise ModelError(f"{where}: mass_points must be a positive integer, got {nk!r}")
+        a = np.asarray(m.alphas if m.alphas is not None else (np.arange(nk) + 0.5) / nk, float)
+        w = np.asarray(m.weights if m.weights is not None else np.full(nk, 1.0 / nk), float)
+        if a.shape != (nk,) or w.shape != (nk,):
+            raise ModelError(f"{where}: alphas and weights need {nk} entries")
+        if not np.all(np.isfinite(a)) or np.any(a <= 0) or np.any(a >= 1):
+            raise ModelError(f"{where}: mass-point fractions must lie in (0, 1)")
+        if not np.all(np.isfinite(w)) or np.any(w < 0) or abs(w.sum() - 1) > 1e-12:
+            raise ModelError(f"{where}: mass-point weights must be non-negative and sum to 1")
+        alpha[mi, :nk] = a
+        mpm[mi, :nk] = w * mass_m
+        hp = [m.max_isometric_force, m.optimal_fiber_length, m.tendon_slack_length, m.pennation_angle]
+        if not all(np.isfinite(float(v)) for v in hp):
+            raise ModelError(f"{where}: non-finite muscle parameter")
+        hill[mi] = hp
+
+    gravity = _vec(gravity, 3, "gravity")
+
+    model = Model(
+        body_mass=jnp.asarray(mass),
+        body_com=jnp.asarray(com),
+        body_inertia=jnp.asarray(inertia),
+        parent=jnp.asarray(parent),
+        parent_frame_R=jnp.asarray(np.array(pf_R)),
+        parent_frame_p=jnp.asarray(np.array(pf_p)),
+        child_frame_R=jnp.asarray(np.array(cf_R)),
+        child_frame_p=jnp.asarray(np.array(cf_p)),
+        rot_axes=jnp.asarray(np.array(rot_axes)),
+        trans_axes=jnp.asarray(np.array(tra_axes)),
+        coordinate_map=cmap,
+        spatial_map=smap,
+        q_default=jnp.asarray(q_default),
+        q_lower=jnp.asarray(arr(lambda c: c.range[0])),
+        q_upper=jnp.asarray(arr(lambda c: c.range[1])),
+        damping=jnp.asarray(arr(lambda c: c.damping)),
+        stiffness=jnp.asarray(arr(lambda c: c.stiffness)),
+        q_rest=jnp.asarray(arr(lambda c: c.default if c.rest is None else c.rest)),
+        gravity=jnp.asarray(gravity),
+        path_body=jnp.asarray(pb),
+        path_location=jnp.asarray(pl),
+        path_mask=jnp.asarray(pm),
+        mp_alpha=jnp.asarray(alpha),
+        mp_mass=jnp.asarray(mpm),
+        max_isometric_force=jnp.asarray(hill[:, 0]),
+        optimal_fiber_length=jnp.asarray(hill[:, 1]),
+        tendon_slack_length=jnp.asarray(hill[:, 2]),
+        pennation_angle=jnp.asarray(hill[:, 3]),
+        body_names=tuple(body_names),
+        coordinate_names=tuple(c.name for c in indep),
+        all_coordinate_names=tuple(all_names),
+        joint_names=("",) + tuple(joint_of[i].name for i in range(1, nb)),
+        muscle_names=tuple(muscle_names),
+        levels=levels,
+        info=tuple(info),
+    )
+    _check_paths(model)
+    return model
+
+
+def _check_paths(model: Model):
+    """Refuse muscles whose path has zero length in the default pose."""
+    if model.n_muscles == 0:
+        return
+    from .paths import muscle_lengths_and_segments
+
+    L, seg = jax.jit(muscle_lengths_and_segments)(model, model.q_default)
+    seg = np.asarray(seg)
+    mask = np.asarray(model.path_mask)
+    for mi, name in enumerate(model.muscle_names):
+        n = int(mask[mi].sum())
+        for k in range(n - 1):
+            if seg[mi, k] < 1e-9:
+                raise ModelError(
+                    f"muscle {name!r}: points {k} and {k + 1} coincide in the default pose (segment length {seg[mi, k]:.3g} m)"
+                )

@@ -1,0 +1,3 @@
+"""Example models written for musculax."""
+
+from .arm import arm  # noqa: F401

@@ -1,0 +1,100 @@
+"""Rigid-body algebra on 3-vectors, rotations, transforms and twists.
+
+Conventions (METHOD §2): a twist is ``φ = (ω, ν)`` in body coordinates, so
+``Ė = E [φ]``; a wrench is ``(torque, force)`` in the same frame. Transforms
+are stored as a rotation ``R`` (…, 3, 3) and a translation ``p`` (…, 3).
+Every function broadcasts over leading dimensions.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def skew(a):
+    """Cross-product matrix ``[a]`` with ``[a] b = a × b``. (…, 3) → (…, 3, 3)."""
+    x, y, z = a[..., 0], a[..., 1], a[..., 2]
+    o = jnp.zeros_like(x)
+    return jnp.stack(
+        [jnp.stack([o, -z, y], -1), jnp.stack([z, o, -x], -1), jnp.stack([-y, x, o], -1)],
+        -2,
+    )
+
+
+def axis_angle(axis, angle):
+    """Rotation matrix ``exp([axis] angle)`` (Rodrigues) for unit ``axis`` (…, 3)."""
+    k = skew(axis)
+    s = jnp.sin(angle)[..., None, None]
+    c = jnp.cos(angle)[..., None, None]
+    eye = jnp.eye(3, dtype=k.dtype)
+    return eye + s * k + (1.0 - c) * (k @ k)
+
+
+def matvec(m, v):
+    """Batched ``m @ v`` for (…, n, k) and (…, k)."""
+    return jnp.einsum("...ij,...j->...i", m, v)
+
+
+def compose(r1, p1, r2, p2):
+    """Transform product ``E1 · E2``."""
+    return r1 @ r2, matvec(r1, p2) + p1
+
+
+def inverse(r, p):
+    """Transform inverse ``E⁻¹``."""
+    rt = jnp.swapaxes(r, -1, -2)
+    return rt, -matvec(rt, p)
+
+
+def adjoint(r, p):
+    """Twist adjoint ``Ad_E`` (…, 6, 6): ``[Ad_E φ] = E [φ] E⁻¹``."""
+    z = jnp.zeros_like(r)
+    top = jnp.concatenate([r, z], -1)
+    bot = jnp.concatenate([skew(p) @ r, r], -1)
+    return jnp.concatenate([top, bot], -2)
+
+
+def ad(phi):
+    """Lie bracket matrix ``ad_φ`` (…, 6, 6): ``ad_φ ψ = [φ, ψ]``."""
+    w, v = phi[..., :3], phi[..., 3:]
+    sw, sv = skew(w), skew(v)
+    z = jnp.zeros_like(sw)
+    return jnp.concatenate(
+        [jnp.concatenate([sw, z], -1), jnp.concatenate([sv, sw], -1)], -2
+    )
+
+
+def gamma(x):
+    """``Γ(x) = ([x]ᵀ I)`` (…, 3, 6): body-fixed point velocity ``R Γ(x) φ`` (METHOD §2)."""
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=x.dtype), x.shape[:-1] + (3, 3))
+    return jnp.concatenate([jnp.swapaxes(skew(x), -1, -2), eye], -1)
+
+
+def spatial_inertia(mass, com, inertia_com):
+    """Body spatial inertia at the body origin, twist order (ω, ν). (…, 6, 6).
+
+    ``mass`` (…,), ``com`` (…, 3) in body coordinates, ``inertia_com`` (…, 3, 3)
+    about the centre of mass in body axes, so that ``T = ½ φᵀ M φ``.
+    """
+    c = skew(com)
+    m = mass[..., None, None]
+    eye = jnp.eye(3, dtype=com.dtype)
+    top = jnp.concatenate([inertia_com + m * (jnp.swapaxes(c, -1, -2) @ c), m * c], -1)
+    bot = jnp.concatenate([-m * c, m * eye], -1)
+    return jnp.concatenate([top, bot], -2)
+
+
+def point_velocity(r, x, phi):
+    """World velocity ``R Γ(x) φ = R (ν + ω × x)`` of body-fixed point ``x``."""
+    w, v = phi[..., :3], phi[..., 3:]
+    return matvec(r, v + jnp.cross(w, x))
+
+
+def point_bias_acceleration(r, x, phi, phid):
+    """World acceleration of body-fixed point ``x`` given twist ``φ`` and its rate.
+
+    ``d/dt (R Γ(x) φ) = R ([ω] Γ(x) φ + Γ(x) φ̇)`` using ``Ṙ = R [ω]``.
+    """
+    w, v = phi[..., :3], phi[..., 3:]
+    wd, vd = phid[..., :3], phid[..., 3:]
+    return matvec(r, jnp.cross(w, v + jnp.cross(w, x)) + vd + jnp.cross(wd, x))

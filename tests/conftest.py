@@ -1,0 +1,157 @@
+"""Shared fixtures: random models and autodiff oracles built from positions only."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import musculax as mx
+from musculax import spatial
+
+JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]
+
+
+def random_inertia(rng, scale=0.05):
+    A = rng.normal(size=(3, 3))
+    Q, _ = np.linalg.qr(A)
+    d = rng.uniform(0.3, 1.0, 3)
+    # principal moments satisfying the triangle inequality
+    d = np.array([d[0] + d[1], d[1] + d[2], d[0] + d[2]]) * scale
+    I = Q @ np.diag(d) @ Q.T
+    return 0.5 * (I + I.T)
+
+
+def random_function(rng, kind):
+    if kind == "linear":
+        return mx.Linear(rng.uniform(0.5, 1.5), rng.uniform(-0.1, 0.1))
+    if kind == "poly":
+        return mx.Polynomial(list(rng.uniform(-0.3, 0.3, 4)))
+    if kind == "spline":
+        x = np.sort(rng.uniform(-2.5, 2.5, 6))
+        x = np.linspace(-2.0, 2.0, 7) + rng.uniform(-0.1, 0.1, 7)
+        return mx.CubicSpline(list(x), list(rng.uniform(-0.4, 0.4, 7)))
+    if kind == "product":
+        return mx.Multiplier(mx.Product([mx.Linear(1.0, 0.2), mx.Polynomial([0.3, 1.0])]), 0.7)
+    raise ValueError(kind)
+
+
+def custom_joint(rng, name, parent, child, coords, pf, cf):
+    """A custom joint mixing rotations and translations driven by assorted functions."""
+    kinds = ["linear", "poly", "spline", "product"]
+    axes_r = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    axes_t = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    rots = [mx.TransformAxis(tuple(axes_r[0]), random_function(rng, "linear"), (coords[0],)),
+            mx.TransformAxis(tuple(axes_r[1]), random_function(rng, rng.choice(kinds)), (coords[1],)),
+            mx.TransformAxis(tuple(axes_r[2]), mx.Constant(rng.uniform(-0.3, 0.3)), ())]
+    trans = [mx.TransformAxis(tuple(axes_t[0]), mx.Multiplier(random_function(rng, "spline"), 0.05), (coords[0],)),
+             mx.TransformAxis(tuple(axes_t[1]), mx.Product([mx.Linear(0.05, 0.01), mx.Linear(1.0, 0.5)]), (coords[0], coords[1])),
+             mx.TransformAxis(tuple(axes_t[2]), mx.Constant(0.02), ())]
+    return mx.Joint(name, "custom", parent, child, parent_frame=pf, child_frame=cf,
+                    coordinates=list(coords), rotations=rots, translations=trans)
+
+
+def random_model(seed, n_bodies=8, kinds=None, n_muscles=6, with_coupler=True, mass_points=5, gravity=(0.3, -9.81, 0.2)):
+    """A random tree with mixed joint kinds, a coupler, damping/stiffness and inertial muscles."""
+    rng = np.random.default_rng(seed)
+    kinds = kinds or JOINT_KINDS
+    b = mx.ModelBuilder(gravity=gravity)
+    names = ["ground"]
+    coord_count = 0
+    for i in range(n_bodies):
+        name = f"b{i}"
+        b.add_body(mx.Body(name, rng.uniform(0.5, 3.0), tuple(rng.uniform(-0.1, 0.1, 3)), random_inertia(rng)))
+        parent = names[rng.integers(0, len(names))] if i else "ground"
+        kind = kinds[i % len(kinds)]
+        pf = mx.Frame(tuple(rng.uniform(-0.2, 0.2, 3)), tuple(rng.uniform(-1, 1, 3)))
+        cf = mx.Frame(tuple(rng.uniform(-0.2, 0.2, 3)), tuple(rng.uniform(-1, 1, 3)))
+        if kind == "custom":
+            cs = [f"q{coord_count}", f"q{coord_count + 1}"]
+            coord_count += 2
+            j = custom_joint(rng, f"j{i}", parent, name, cs, pf, cf)
+            coords = [mx.Coordinate(c, damping=0.0) for c in cs]
+            j = mx.Joint(j.name, "custom", parent, name, pf, cf, coords, rotations=j.rotations, translations=j.translations)
+        else:
+            n = {"revolute": 1, "prismatic": 1, "universal": 2, "spherical": 3, "planar": 3, "free": 6, "weld": 0}[kind]
+            coords = [mx.Coordinate(f"q{coord_count + k}", stiffness=rng.uniform(0, 2.0), damping=rng.uniform(0, 0.5)) for k in range(n)]
+            coord_count += n
+            axis = tuple(rng.normal(size=3)) if kind in ("revolute", "prismatic") else None
+            j = mx.Joint(f"j{i}", kind, parent, name, pf, cf, coords, axis=axis)
+        b.add_joint(j)
+        names.append(name)
+    if with_coupler and coord_count >= 2:
+        b.add_coupler(mx.Coupler("c0", f"q{coord_count - 1}", [f"q0"], mx.CubicSpline([-3, -1, 0, 1, 3], [0.5, -0.2, 0.1, 0.3, -0.4])))
+    for k in range(n_muscles):
+        o, i = rng.choice(len(names), 2, replace=False)
+        b.add_muscle(mx.Muscle(f"m{k}", [(names[o], tuple(rng.uniform(-0.1, 0.1, 3))), (names[i], tuple(rng.uniform(-0.1, 0.1, 3)))],
+                               mass=rng.uniform(0.05, 0.5) if k % 3 else 0.0, mass_points=mass_points))
+    return b.build()
+
+
+def random_states(model, n, seed, scale=1.0):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-1, 1, (n, model.nq)) * scale + np.asarray(model.q_default)
+    qd = rng.normal(size=(n, model.nq)) * 2.0
+    return jnp.asarray(q), jnp.asarray(qd)
+
+
+# ------------------------------------------------------------------ oracles
+def unskew(W):
+    return jnp.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], -1)
+
+
+def twist_oracle(model, q, qd):
+    """Body twists (nb, 6) from autodiff of body_transforms alone."""
+    f = lambda x: mx.body_transforms(model, x)  # noqa: E731
+    (R, p), (Rd, pd) = jax.jvp(f, (q,), (qd,))
+    Rt = jnp.swapaxes(R, -1, -2)
+    return jnp.concatenate([unskew(Rt @ Rd), spatial.matvec(Rt, pd)], -1)
+
+
+def twist_rate_oracle(model, q, qd):
+    """``J̇_mq q̇`` as d/dt of the oracle twist along q(t) = q + t q̇."""
+    return jax.jvp(lambda x: twist_oracle(model, x, qd), (q,), (qd,))[1]
+
+
+def lagrangian_terms(model, q, qd):
+    """Mass matrix and bias from T(q, q̇), V(q) built from positions only (Euler–Lagrange)."""
+    g = model.gravity
+
+    def positions(x):
+        R, p = mx.body_transforms(model, x)
+        com = spatial.matvec(R, model.body_com) + p
+        mp = mx.mass_point_positions(model, x) if model.n_muscles else jnp.zeros((0, 1, 3))
+        return R, com, mp
+
+    def T(x, v):
+        (R, com, mp), (Rd, comd, mpd) = jax.jvp(positions, (x,), (v,))
+        w = unskew(Rd @ jnp.swapaxes(R, -1, -2))  # world angular velocity
+        Iw = R @ model.body_inertia @ jnp.swapaxes(R, -1, -2)
+        t = 0.5 * jnp.sum(model.body_mass * jnp.sum(comd**2, -1)) + 0.5 * jnp.sum(w * spatial.matvec(Iw, w))
+        if model.n_muscles:
+            t = t + 0.5 * jnp.sum(model.mp_mass * jnp.sum(mpd**2, -1))
+        return t
+
+    def V(x):
+        _, com, mp = positions(x)
+        v = -jnp.sum(model.body_mass * (com @ g)) + 0.5 * jnp.sum(model.stiffness * (x - model.q_rest) ** 2)
+        if model.n_muscles:
+            v = v - jnp.sum(model.mp_mass * (mp @ g))
+        return v
+
+    M = jax.hessian(T, argnums=1)(q, qd)
+    dTdq = jax.grad(T, 0)(q, qd)
+    mixed = jax.jacfwd(jax.grad(T, 1), 0)(q, qd)  # ∂²T/∂q̇∂q
+    bias = dTdq - mixed @ qd - jax.grad(V)(q) - model.damping * qd
+    return M, bias
+
+
+def rel_err(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
+
+
+@pytest.fixture(scope="session")
+def arm_model():
+    return mx.models.arm()
