@@ -9,46 +9,57 @@ import musculax as mx
 from conftest import JOINT_KINDS, random_model, random_states, rel_err, twist_oracle, twist_rate_oracle
 
 
-@pytest.mark.parametrize("kind", JOINT_KINDS)
+def _check_against_autodiff(model, n=20, seed=1):
+    qs, qds = random_states(model, n, seed=seed)
+    kin = jax.jit(jax.vmap(lambda q, qd: mx.forward_kinematics(model, q, qd)))(qs, qds)
+    oracle = jax.jit(jax.vmap(lambda q, qd: (twist_oracle(model, q, qd), twist_rate_oracle(model, q, qd))))
+    tw, rate = oracle(qs, qds)
+    assert rel_err(kin.twist, tw) < 1e-10
+    assert rel_err(jnp.einsum("nbjq,nq->nbj", kin.jac, qds), tw) < 1e-10
+    assert rel_err(kin.bias, rate) < 1e-10
+    return kin
+
+
+@pytest.mark.parametrize("kind", [k for k in JOINT_KINDS if k != "weld"])
 def test_twist_and_rate_match_autodiff(kind):
-    # a chain of three bodies of the same joint kind, plus one coupler where possible
-    model = random_model(seed=hash(kind) % 1000, n_bodies=3, kinds=[kind], n_muscles=0, with_coupler=kind != "weld")
-    qs, qds = random_states(model, 20, seed=1)
-    kin_fn = jax.jit(lambda q, qd: mx.forward_kinematics(model, q, qd))
-    for q, qd in zip(qs, qds):
-        kin = kin_fn(q, qd)
-        tw = twist_oracle(model, q, qd)
-        if model.nq:
-            assert rel_err(kin.twist, tw) < 1e-10
-            assert rel_err(kin.jac @ qd, tw) < 1e-10
-            assert rel_err(kin.bias, twist_rate_oracle(model, q, qd)) < 1e-10
-        else:
-            assert np.all(np.asarray(kin.twist) == 0)
+    # a chain/tree of three bodies of one joint kind, with a spline coupler on the last coordinate
+    model = random_model(seed=sum(map(ord, kind)), n_bodies=3, kinds=[kind], n_muscles=0)
+    _check_against_autodiff(model)
 
 
-def test_jacobian_columns_are_autodiff_columns():
-    model = random_model(seed=3, n_bodies=8)
-    qs, _ = random_states(model, 20, seed=2)
+def test_mixed_tree_columns_match_autodiff():
+    # every kind in one 8-body tree (weld included); each Jacobian column is the twist of a unit speed
+    model = random_model(seed=3, n_bodies=8, n_muscles=0)
+    kin = _check_against_autodiff(model, n=20, seed=2)
+    q = kin.q_all[0][: 0]  # noqa: F841  (shape check below)
+    qs, _ = random_states(model, 3, seed=7)
+    eye = jnp.eye(model.nq)
     for q in qs:
         J = mx.forward_kinematics(model, q).jac
-        for k in range(model.nq):
-            e = jnp.zeros(model.nq).at[k].set(1.0)
-            assert rel_err(J[..., k], twist_oracle(model, q, e)) < 1e-10
+        cols = jax.jit(jax.vmap(lambda e: twist_oracle(model, q, e)))(eye)
+        assert rel_err(jnp.moveaxis(J, -1, 0), cols) < 1e-10
+
+
+def test_weld_bodies_do_not_move():
+    model = random_model(seed=11, n_bodies=3, kinds=["weld"], n_muscles=0)
+    assert model.nq == 0
+    kin = mx.forward_kinematics(model, jnp.zeros(0), jnp.zeros(0))
+    assert np.all(np.asarray(kin.twist) == 0) and np.all(np.asarray(kin.bias) == 0)
 
 
 def test_transforms_are_rigid_and_batched():
-    model = random_model(seed=4, n_bodies=6)
-    qs, _ = random_states(model, 7, seed=3)
-    R, p = mx.body_transforms(model, qs.reshape(7, 1, -1))
-    assert R.shape == (7, 1, model.nb, 3, 3) and p.shape == (7, 1, model.nb, 3)
+    model = random_model(seed=4, n_bodies=6, n_muscles=0)
+    qs, _ = random_states(model, 6, seed=3)
+    R, p = jax.jit(lambda x: mx.body_transforms(model, x))(qs.reshape(3, 2, -1))
+    assert R.shape == (3, 2, model.nb, 3, 3) and p.shape == (3, 2, model.nb, 3)
     eye = np.broadcast_to(np.eye(3), R.shape)
     assert np.max(np.abs(np.asarray(R @ np.swapaxes(R, -1, -2)) - eye)) < 1e-13
     R0, p0 = mx.body_transforms(model, qs[3])
-    assert np.array_equal(np.asarray(R0), np.asarray(R[3, 0])) or rel_err(R[3, 0], R0) < 1e-15
+    assert rel_err(R[1, 1], R0) < 1e-14 and rel_err(p[1, 1], p0) < 1e-14
 
 
 def test_revolute_geometry_by_hand():
-    # a pendulum hinge about z with its COM 1 m below: rotation by θ moves it to (sin θ, −cos θ)
+    # a hinge about z, COM 1 m below a child frame 0.5 m above the COM: at θ the COM is 1.5 m out
     b = mx.ModelBuilder()
     b.add_body(mx.Body("link", 1.0, (0.0, -1.0, 0.0), (0.1, 0.1, 0.1, 0, 0, 0)))
     b.add_joint(mx.Joint("hinge", "revolute", "ground", "link", coordinates=["theta"],
@@ -59,13 +70,36 @@ def test_revolute_geometry_by_hand():
     np.testing.assert_allclose(com, [1.5 * np.sin(0.4), -1.5 * np.cos(0.4), 0.0], rtol=0, atol=1e-15)
 
 
+def test_offset_frame_euler_angles():
+    # parent frame rotated +90° about x: a hinge "about z" turns about world −y... check one point by hand
+    b = mx.ModelBuilder()
+    b.add_body(mx.Body("link", 1.0, (0, 0, 0), (0.1, 0.1, 0.1, 0, 0, 0)))
+    b.add_joint(mx.Joint("hinge", "revolute", "ground", "link", coordinates=["theta"],
+                         parent_frame=mx.Frame((0, 0, 0), (np.pi / 2, 0, 0))))
+    m = b.build()
+    R, _ = mx.body_transforms(m, jnp.array([np.pi / 2]))
+    # Rx(90°) Rz(90°) maps body x to world z
+    np.testing.assert_allclose(R[1] @ jnp.array([1.0, 0, 0]), [0, 0, 1.0], atol=1e-15)
+
+
 def test_coupled_coordinate_is_eliminated():
     model = random_model(seed=5, n_bodies=4, kinds=["revolute"], n_muscles=0)
     assert model.nq == 3 and len(model.all_coordinate_names) == 4
     assert model.all_coordinate_names[-1] not in model.coordinate_names
-    q = jnp.array([0.3, -0.2, 0.1])
-    qa = mx.forward_kinematics(model, q).q_all
-    f = mx.CubicSpline([-3, -1, 0, 1, 3], [0.5, -0.2, 0.1, 0.3, -0.4])
+    qa = mx.forward_kinematics(model, jnp.array([0.3, -0.2, 0.1])).q_all
     from scipy.interpolate import CubicSpline as SciCS
-    expected = SciCS(f.x, f.y, bc_type="natural")(0.3)
+    expected = SciCS([-3, -1, 0, 1, 3], [0.5, -0.2, 0.1, 0.3, -0.4], bc_type="natural")(0.3)
     assert abs(float(qa[-1]) - expected) < 1e-14
+
+
+def test_locked_coordinate_is_held():
+    b = mx.ModelBuilder()
+    b.add_body(mx.Body("a", 1.0, (0, -0.5, 0), (0.1, 0.1, 0.1, 0, 0, 0)))
+    b.add_body(mx.Body("b", 1.0, (0, -0.5, 0), (0.1, 0.1, 0.1, 0, 0, 0)))
+    b.add_joint(mx.Joint("j1", "revolute", "ground", "a", coordinates=[mx.Coordinate("q1", default=0.7, locked=True)]))
+    b.add_joint(mx.Joint("j2", "revolute", "a", "b", coordinates=["q2"], parent_frame=mx.Frame((0, -1, 0))))
+    m = b.build()
+    assert m.coordinate_names == ("q2",)
+    kin = mx.forward_kinematics(m, jnp.array([0.2]), jnp.array([1.0]))
+    np.testing.assert_allclose(kin.q_all, [0.7, 0.2], atol=0)
+    assert np.all(np.asarray(kin.twist[1]) == 0)

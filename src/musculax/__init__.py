@@ -31,6 +31,7 @@ from .joints.functions import (  # noqa: E402
     PiecewisePolynomial,
     Polynomial,
     Product,
+    SimmSpline,
 )
 from .kinematics import Kinematics, body_transforms, forward_kinematics  # noqa: E402
 from .paths import (  # noqa: E402
@@ -51,15 +52,17 @@ from .dynamics import (  # noqa: E402
 )
 from .integrators import State, Trajectory, simulate  # noqa: E402
 from . import models  # noqa: E402
+from . import io  # noqa: E402
+from .io import load_osim  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Body", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "Multiplier", "Muscle",
-    "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "State", "Trajectory",
+    "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
     "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
-    "forward_kinematics", "inverse_dynamics", "kinetic_energy", "length_jacobian",
+    "forward_kinematics", "inverse_dynamics", "io", "kinetic_energy", "length_jacobian", "load_osim",
     "mass_matrix", "mass_point_positions", "models", "moment_arms", "muscle_generalized_forces",
     "muscle_lengths", "potential_energy", "simulate", "total_energy",
 ]

@@ -113,8 +113,10 @@ class PathPoint:
 class Muscle:
     """A musculotendon.
 
-    ``path``: origin … insertion as :class:`PathPoint` or ``(body, (x, y, z))``.
-    Straight-line (Type I) muscles have two points. ``mass`` (kg, 0 for a
+    ``path``: origin, any number of path points, insertion, each a
+    :class:`PathPoint` or ``(body, (x, y, z))`` on any body. Straight-line
+    (Type I) muscles have two points; with path points (Type II, METHOD
+    §5.2) the material slides through them. ``mass`` (kg, 0 for a
     massless muscle) is spread over ``mass_points`` point masses at material
     fractions ``alphas`` (default midpoint rule ``(k + ½)/K``, METHOD §4) with
     weights ``weights`` (default equal). Hill-model parameters
@@ -189,7 +191,10 @@ class Model:
     joint_names: tuple = _static()
     muscle_names: tuple = _static()
     levels: tuple = _static()  # body indices per tree depth (depth ≥ 1)
+    parent_tuple: tuple = _static()  # parent body index per body (static copy of ``parent``)
     info: tuple = _static(default=())  # free-form (key, value) pairs for summary()
+    # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
+    mass_point_method: str = _static(default="analytic")
 
     # ------------------------------------------------------------- sizes
     @property
@@ -268,7 +273,7 @@ def _vec(x, n, where):
     return a
 
 
-def _inertia_matrix(inertia, where):
+def _inertia_matrix(inertia, where, allow_degenerate=False):
     a = np.asarray(inertia, float)
     if a.shape == (6,):
         xx, yy, zz, xy, xz, yz = a
@@ -280,7 +285,10 @@ def _inertia_matrix(inertia, where):
     if not np.allclose(a, a.T, rtol=0, atol=1e-12 * max(1.0, np.abs(a).max())):
         raise ModelError(f"{where}: inertia matrix is not symmetric")
     ev = np.linalg.eigvalsh(a)
-    if ev.min() <= 0:
+    if allow_degenerate:  # point masses and massless frames: positive semi-definite suffices
+        if ev.min() < -1e-12 * max(1.0, np.abs(a).max()):
+            raise ModelError(f"{where}: inertia is not positive semi-definite (principal moments {ev.tolist()})")
+    elif ev.min() <= 0:
         raise ModelError(f"{where}: inertia is not positive definite (principal moments {ev.tolist()})")
     return a
 
@@ -294,7 +302,10 @@ class ModelBuilder:
     >>> model = b.build()
     """
 
-    def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model"):
+    def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model", allow_degenerate_bodies: bool = False):
+        # allow_degenerate_bodies: for loaders of external models only (OpenSim files contain
+        # massless welded bodies and point masses with zero inertia); user models stay strict.
+        self.allow_degenerate_bodies = allow_degenerate_bodies
         self.name = name
         self.gravity = gravity
         self.bodies: list[Body] = []
@@ -320,10 +331,11 @@ class ModelBuilder:
         return self
 
     def build(self) -> Model:
-        return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name)
+        return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name,
+                           allow_degenerate_bodies=self.allow_degenerate_bodies)
 
 
-def _bodies(bodies):
+def _bodies(bodies, allow_degenerate=False):
     names = [GROUND]
     mass, com, inertia = [0.0], [np.zeros(3)], [np.zeros((3, 3))]
     for b in bodies:
@@ -333,12 +345,12 @@ def _bodies(bodies):
         if b.name in names:
             raise ModelError(f"{where}: duplicate body name" + (" (ground is reserved)" if b.name == GROUND else ""))
         m = float(b.mass)
-        if not np.isfinite(m) or m <= 0:
+        if not np.isfinite(m) or m < 0 or (m == 0 and not allow_degenerate):
             raise ModelError(f"{where}: mass must be positive and finite, got {b.mass!r}")
         names.append(b.name)
         mass.append(m)
         com.append(_vec(b.com, 3, f"{where} com"))
-        inertia.append(_inertia_matrix(b.inertia, where))
+        inertia.append(_inertia_matrix(b.inertia, where, allow_degenerate))
     return names, np.array(mass), np.array(com), np.array(inertia)
 
 
@@ -373,9 +385,14 @@ def _joint_axes(j: Joint, coords: list[Coordinate], where):
     return rot + tra, rot_axes, tra_axes
 
 
-def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model") -> Model:
-    """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`)."""
-    body_names, mass, com, inertia = _bodies(bodies)
+def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model",
+                allow_degenerate_bodies=False) -> Model:
+    """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`).
+
+    ``allow_degenerate_bodies`` accepts zero mass and positive semi-definite
+    inertia (model loaders only; the caller must ensure the mass matrix stays
+    positive definite)."""
+    body_names, mass, com, inertia = _bodies(bodies, allow_degenerate_bodies)
     nb = len(body_names)
     bidx = {n: i for i, n in enumerate(body_names)}
 
@@ -539,16 +556,18 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         muscle_names.append(m.name)
         if len(m.path) < 2:
             raise ModelError(f"{where}: a path needs an origin and an insertion")
-        if len(m.path) > 2:
-            raise ModelError(f"{where}: path points between origin and insertion are not supported yet (Type I only)")
         for k, pt in enumerate(m.path):
             pt = pt if isinstance(pt, PathPoint) else PathPoint(*pt)
-            label = f"{where} point {k} ({'origin' if k == 0 else 'insertion' if k == len(m.path) - 1 else 'path point'})"
+            label = f"{where} point {k} ({_point_role(k, len(m.path))})"
             if pt.body not in bidx:
                 raise ModelError(f"{label}: unknown body {pt.body!r}")
             pb[mi, k] = bidx[pt.body]
             pl[mi, k] = _vec(pt.location, 3, label)
             pm[mi, k] = True
+            # coincident neighbours on one body have zero length in every pose
+            if k and pb[mi, k] == pb[mi, k - 1] and np.allclose(pl[mi, k], pl[mi, k - 1], rtol=0, atol=1e-12):
+                raise ModelError(f"{where}: points {k - 1} ({_point_role(k - 1, len(m.path))}) and {k} "
+                                 f"({_point_role(k, len(m.path))}) coincide (same body {pt.body!r}, same location)")
         mass_m = float(m.mass)
         if not np.isfinite(mass_m) or mass_m < 0:
             raise ModelError(f"{where}: mass must be finite and non-negative, got {m.mass!r}")
@@ -607,10 +626,15 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         joint_names=("",) + tuple(joint_of[i].name for i in range(1, nb)),
         muscle_names=tuple(muscle_names),
         levels=levels,
+        parent_tuple=tuple(int(x) for x in parent),
         info=tuple(info),
     )
     _check_paths(model)
     return model
+
+
+def _point_role(k, n):
+    return "origin" if k == 0 else "insertion" if k == n - 1 else "path point"
 
 
 def _check_paths(model: Model):
@@ -627,5 +651,6 @@ def _check_paths(model: Model):
         for k in range(n - 1):
             if seg[mi, k] < 1e-9:
                 raise ModelError(
-                    f"muscle {name!r}: points {k} and {k + 1} coincide in the default pose (segment length {seg[mi, k]:.3g} m)"
+                    f"muscle {name!r}: points {k} ({_point_role(k, n)}) and {k + 1} ({_point_role(k + 1, n)}) "
+                    f"coincide in the default pose (segment length {seg[mi, k]:.3g} m)"
                 )

@@ -36,12 +36,36 @@ def dynamics_terms(model, q, qd):
     fb = cor + wg - spatial.matvec(Mi, kin.bias)
     f = jnp.einsum("bji,bj->i", J, fb)
     if model.n_muscles:
-        mp = mass_points(model, kin)  # METHOD §4
-        m = model.mp_mass
-        M = M + jnp.einsum("mk,mkji,mkjl->il", m, mp.jac, mp.jac)
-        f = f + jnp.einsum("mk,mkji,mkj->i", m, mp.jac, model.gravity - mp.bias)
+        dM, df = _muscle_mass_terms(model, kin)
+        M, f = M + dM, f + df
     f = f - model.damping * qd - model.stiffness * (q - model.q_rest)
     return M, f
+
+
+def _muscle_mass_terms(model, kin):
+    """``Σ m_k J_kqᵀ J_kq`` and ``Σ m_k J_kqᵀ (g − J̇_kq q̇)`` over all mass points (METHOD §4)."""
+    g = model.gravity
+    m = model.mp_mass
+    if model.path_mask.shape[1] == 2:
+        # Type I: J_k = (1−α_k) J_o + α_k J_i, so the sums over k collapse into five
+        # per-muscle moments of the mass distribution and cost nothing per mass point
+        pts = path_points(model, kin)
+        a = model.mp_alpha
+        c00, c01, c11 = (jnp.sum(m * w, -1) for w in ((1 - a) ** 2, a * (1 - a), a * a))
+        w0, w1 = jnp.sum(m * (1 - a), -1), jnp.sum(m * a, -1)
+        Jo, Ji = pts.jac[:, 0], pts.jac[:, 1]
+        bo, bi = pts.bias[:, 0], pts.bias[:, 1]
+        dM = (jnp.einsum("m,mji,mjl->il", c00, Jo, Jo) + jnp.einsum("m,mji,mjl->il", c11, Ji, Ji)
+              + jnp.einsum("m,mji,mjl->il", c01, Jo, Ji))
+        dM = dM + jnp.einsum("m,mji,mjl->il", c01, Ji, Jo)
+        ro = w0[:, None] * g - c00[:, None] * bo - c01[:, None] * bi
+        ri = w1[:, None] * g - c01[:, None] * bo - c11[:, None] * bi
+        return dM, jnp.einsum("mji,mj->i", Jo, ro) + jnp.einsum("mji,mj->i", Ji, ri)
+    mp = mass_points(model, kin)
+    # one GEMM (m J)ᵀ J; no sqrt(m), whose gradient is infinite at zero muscle mass
+    A = mp.jac.reshape(-1, model.nq)
+    B = (m[..., None, None] * mp.jac).reshape(-1, model.nq)
+    return B.T @ A, jnp.einsum("mk,mkji,mkj->i", m, mp.jac, g - mp.bias)
 
 
 def mass_matrix(model, q):

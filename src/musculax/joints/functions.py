@@ -74,6 +74,93 @@ class CubicSpline:
 
 
 @dataclasses.dataclass(frozen=True)
+class SimmSpline:
+    """OpenSim's ``SimmSpline`` through knots ``(x, y)``: reproduces OpenSim's values exactly.
+
+    It is *not* a natural spline. The interpolating cubic's end conditions
+    match the third derivative at each end to that of the cubic through the
+    four nearest knots (divided differences; Forsythe, Malcolm & Moler), so
+    the end curvature is generally non-zero. Outside ``[x[0], x[-1]]`` the
+    function continues linearly with the end slopes (zero curvature beyond
+    the knots, so it is C¹ but not C² there). Two knots give a line; three
+    knots use zero third-derivative end terms. OpenSim 4 also reads
+    ``NaturalCubicSpline`` elements as this function.
+    """
+
+    x: Sequence[float]
+    y: Sequence[float]
+
+    def to_piecewise(self) -> "PiecewisePolynomial":
+        return _simm_spline_pieces(self.x, self.y)
+
+
+def simm_spline_coefficients(x, y):
+    """``(b, c, d)`` (n,) each: on ``[x_i, x_{i+1}]`` the spline is
+    ``y_i + b_i u + c_i u² + d_i u³`` with ``u = x − x_i``; ``b[-1]`` is the end slope.
+
+    Our implementation of the published SIMM/OpenSim spline construction:
+    a tridiagonal system for the second derivatives (scaled by ½), closed by
+    third-derivative end conditions from divided differences.
+    """
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    n = x.size
+    tiny = 1e-7  # OpenSim floors knot gaps at this value
+    if n == 2:
+        s = (y[1] - y[0]) / max(tiny, x[1] - x[0])
+        return np.full(2, s), np.zeros(2), np.zeros(2)
+    h = np.maximum(tiny, np.diff(x))  # (n-1,)
+    slope = np.diff(y) / h
+    diag = np.zeros(n)
+    rhs = np.zeros(n)
+    diag[1:-1] = 2.0 * (h[:-1] + h[1:])
+    rhs[1:-1] = slope[1:] - slope[:-1]
+    # end rows: σ_0 and σ_{n-1} coupled to their neighbours with off-diagonal h
+    diag[0], diag[-1] = -h[0], -h[-1]
+    if n > 3:
+        # third divided differences of the first and last four knots
+        r0 = rhs[2] / max(tiny, x[3] - x[1]) - rhs[1] / max(tiny, x[2] - x[0])
+        r1 = rhs[-2] / max(tiny, x[-1] - x[-3]) - rhs[-3] / max(tiny, x[-2] - x[-4])
+        rhs[0] = r0 * h[0] ** 2 / max(tiny, x[3] - x[0])
+        rhs[-1] = -r1 * h[-1] ** 2 / max(tiny, x[-1] - x[-4])
+    # Thomas algorithm, in the same order of operations as OpenSim (for bitwise-close results)
+    off = np.append(h, 0.0)
+    for i in range(1, n):
+        t = off[i - 1] / diag[i - 1]
+        diag[i] -= t * off[i - 1]
+        rhs[i] -= t * rhs[i - 1]
+    sig = np.zeros(n)
+    sig[-1] = rhs[-1] / diag[-1]
+    for i in range(n - 2, -1, -1):
+        sig[i] = (rhs[i] - off[i] * sig[i + 1]) / diag[i]
+    b = np.zeros(n)
+    c = np.zeros(n)
+    d = np.zeros(n)
+    b[-1] = slope[-1] + h[-1] * (sig[-2] + 2.0 * sig[-1])
+    b[:-1] = slope - h * (sig[1:] + 2.0 * sig[:-1])
+    d[:-1] = (sig[1:] - sig[:-1]) / h
+    d[-1] = d[-2]
+    c[:] = 3.0 * sig
+    return b, c, d
+
+
+def _simm_spline_pieces(x, y):
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    if x.ndim != 1 or x.shape != y.shape or x.size < 2:
+        raise ValueError("SimmSpline needs two equal-length 1-D knot arrays with at least 2 knots")
+    if np.any(np.diff(x) <= 0):
+        raise ValueError("SimmSpline knots must be strictly increasing")
+    b, c, d = simm_spline_coefficients(x, y)
+    if x.size == 2:
+        return PiecewisePolynomial([], [x[0]], [[y[0], b[0]]])
+    pieces = [[y[0], b[0]]]
+    pieces += [[y[i], b[i], c[i], d[i]] for i in range(x.size - 1)]
+    pieces.append([y[-1], b[-1]])
+    return PiecewisePolynomial(list(x), [x[0], *x[:-1], x[-1]], pieces)
+
+
+@dataclasses.dataclass(frozen=True)
 class Multiplier:
     """``f(x) = scale · function(x)`` (OpenSim's MultiplierFunction)."""
 

@@ -13,6 +13,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import spatial
 from ..joints import joint_local
@@ -51,6 +52,20 @@ def coordinates_all(model, q, qd=None):
     return y, jac[:, : model.nq], yd, ydd
 
 
+_UNROLL_DEPTH = 4
+
+
+def _level_tables(model):
+    """Static (depth, width) tables of body indices per level and their parents, padded with nb."""
+    nb, levels = model.nb, model.levels
+    width = max((len(l) for l in levels), default=0)
+    lv = np.full((len(levels), width), nb, np.int32)
+    for d, l in enumerate(levels):
+        lv[d, : len(l)] = l
+    parents = np.append(np.asarray(model.parent_tuple, np.int32), nb)
+    return lv, parents[lv]
+
+
 def forward_kinematics(model, q, qd=None) -> Kinematics:
     """Body transforms, twists, ``J_mq`` and ``J̇_mq q̇`` at ``(q, q̇)`` (nq,) each."""
     q = jnp.asarray(q, model.body_mass.dtype)
@@ -71,15 +86,21 @@ def forward_kinematics(model, q, qd=None) -> Kinematics:
     Sq = Ad_C @ S @ dtheta  # (nb, 6, nq)
     psid = spatial.matvec(Ad_C, Sbias)
 
-    R = jnp.broadcast_to(jnp.eye(3, dtype=q.dtype), (nb, 3, 3))
-    p = jnp.zeros((nb, 3), q.dtype)
-    tw = jnp.zeros((nb, 6), q.dtype)
-    J = jnp.zeros((nb, 6, nq), q.dtype)
-    a = jnp.zeros((nb, 6), q.dtype)
-    parent = model.parent
-    for level in model.levels:
-        idx = jnp.asarray(level)
-        par = parent[idx]
+    # Sweep the tree one depth level at a time. Levels are padded to a common width
+    # with a scratch row (index nb), so one scan body serves every depth and the
+    # trace does not grow with the tree; shallow trees are unrolled.
+    lv, par_tab = _level_tables(model)
+    R = jnp.broadcast_to(jnp.eye(3, dtype=q.dtype), (nb + 1, 3, 3))
+    p = jnp.zeros((nb + 1, 3), q.dtype)
+    tw = jnp.zeros((nb + 1, 6), q.dtype)
+    J = jnp.zeros((nb + 1, 6, nq), q.dtype)
+    a = jnp.zeros((nb + 1, 6), q.dtype)
+    pad = lambda x: jnp.concatenate([x, x[:1]])  # noqa: E731  scratch row for padding
+    TR, Tp, Ad_Tinv, psi, Sq, psid = map(pad, (TR, Tp, Ad_Tinv, psi, Sq, psid))
+
+    def level(carry, rows):
+        R, p, tw, J, a = carry
+        idx, par = rows
         Ad = Ad_Tinv[idx]
         tp = spatial.matvec(Ad, tw[par])
         R = R.at[idx].set(R[par] @ TR[idx])
@@ -88,6 +109,13 @@ def forward_kinematics(model, q, qd=None) -> Kinematics:
         J = J.at[idx].set(Ad @ J[par] + Sq[idx])
         # d/dt Ad_{T⁻¹} = −ad_ψ Ad_{T⁻¹}
         a = a.at[idx].set(spatial.matvec(Ad, a[par]) - spatial.matvec(spatial.ad(psi[idx]), tp) + psid[idx])
+        return (R, p, tw, J, a), None
+
+    carry = (R, p, tw, J, a)
+    if len(lv):
+        carry, _ = jax.lax.scan(level, carry, (jnp.asarray(lv), jnp.asarray(par_tab)),
+                                unroll=len(lv) <= _UNROLL_DEPTH)
+    R, p, tw, J, a = (x[:nb] for x in carry)
     return Kinematics(R, p, tw, J, a, qa, qda)
 
 

@@ -1,4 +1,10 @@
-"""A two-segment human arm: shoulder and elbow hinges, five straight musculotendons.
+"""A two-segment human arm: shoulder and elbow hinges, five musculotendons.
+
+Four are straight (Type I). The biarticular ``biceps_long`` runs from the
+supraglenoid tubercle (thorax/scapula, ground) over the humeral head and down
+the front of the humerus through two path points on the humerus (Type II,
+METHOD §5.2) to the radial tuberosity on the forearm, so it crosses shoulder
+and elbow and its material slides through the path points.
 
 Sources of the numbers (published values; the geometry is ours):
 
@@ -47,6 +53,13 @@ MUSCLES = {
     "triceps_lateral": ("humerus", (-0.012, -0.10, 0.0), "forearm", (-0.022, 0.012, 0.0), 624.3, 0.1138),
 }
 
+# path points (body, location m) between origin and insertion; geometry is ours: over the
+# anterior humeral head (radius ≈ 0.024 m about the glenohumeral centre) and the distal
+# anterior humerus above the elbow, so the path stays in front of both joint centres
+PATH_POINTS = {
+    "biceps_long": [("humerus", (0.03, -0.01, 0.0)), ("humerus", (0.028, -0.22, 0.0))],
+}
+
 
 def _segment(mass_frac, length, com_frac, radii):
     m = mass_frac * BODY_MASS
@@ -73,7 +86,8 @@ def physiological_mass(f_max, l_opt):
     return RHO * f_max / SIGMA * l_opt
 
 
-def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, muscle_mass_scale: float = 1.0):
+def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, muscle_mass_scale: float = 1.0,
+        path_points: bool = True):
     """Build the example arm.
 
     ``shoulder``: include the shoulder hinge (else the humerus is welded to the
@@ -82,6 +96,8 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
     the total moving mass is the same as with ``inertial=False``; each muscle's
     mass is removed equally from its moving attachment bodies, and a segment's
     inertia is scaled with its mass (COM kept). ``mass_points``: K per muscle.
+    ``path_points``: route ``biceps_long`` through its path points
+    (:data:`PATH_POINTS`); ``False`` gives the straight Type I line.
     """
     mu, cu, Iu = _segment(*DE_LEVA["upper_arm"])
     mf, cf, If = _forearm_hand()
@@ -111,7 +127,8 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
                       parent_frame=Frame((0.0, -DE_LEVA["upper_arm"][1], 0.0)),
                       coordinates=[Coordinate("elbow_flex", default=0.0, range=(0.0, 2.6))]))
     for name, (ob, o, ib, i, F, L) in MUSCLES.items():
-        b.add_muscle(Muscle(name, [(ob, o), (ib, i)], mass=masses[name], mass_points=mass_points,
+        via = PATH_POINTS.get(name, []) if path_points else []
+        b.add_muscle(Muscle(name, [(ob, o), *via, (ib, i)], mass=masses[name], mass_points=mass_points,
                             max_isometric_force=F, optimal_fiber_length=L))
     b.info.append(("source", "de Leva 1996 segments (75 kg male); Holzbaur 2005 muscle forces"))
     return b.build()

@@ -17,6 +17,9 @@ import jax.numpy as jnp
 from .. import spatial
 from ..kinematics import Kinematics, _batch, forward_kinematics
 from .straight import straight_mass_points
+from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
+
+MASS_POINT_METHODS = ("analytic", "autodiff")
 
 
 @jax.tree_util.register_dataclass
@@ -49,14 +52,22 @@ def path_points(model, kin: Kinematics) -> PointSet:
     return body_points(kin, model.path_body, model.path_location)
 
 
+def path_point_velocities(model, kin: Kinematics):
+    """World velocities ``R Γ(x) φ`` of all path points, (nm, P, 3) m/s."""
+    b = model.path_body
+    return spatial.point_velocity(kin.R[b], model.path_location, kin.twist[b])
+
+
 def _segments(model, x):
     """Segment vectors (nm, P-1, 3), lengths (nm, P-1), masked to 0 past the insertion."""
     d = x[:, 1:] - x[:, :-1]
-    valid = model.path_mask[:, 1:]
     l2 = jnp.sum(d * d, -1)
-    # safe norm: padded segments have zero length and must not produce NaN gradients
-    lsafe = jnp.sqrt(jnp.where(valid, l2, 1.0))
-    return d, jnp.where(valid, lsafe, 0.0), valid
+    valid = model.path_mask[:, 1:]
+    # safe norm: padded segments, and segments that collapse at run time, have zero
+    # length and must not produce NaN gradients (a collapsed segment gets J = 0, finite)
+    pos = valid & (l2 > 0)
+    lsafe = jnp.sqrt(jnp.where(pos, l2, 1.0))
+    return d, jnp.where(pos, lsafe, 0.0), pos
 
 
 def lengths_from_points(model, pts: PointSet):
@@ -95,14 +106,44 @@ def moment_arms(model, q):
     return -length_jacobian(model, q)
 
 
-def mass_points(model, kin: Kinematics) -> PointSet:
-    """Mass-point kinematics of all muscles, (nm, K): ``x_k``, ``J_kq``, ``J̇_kq q̇`` (METHOD §4)."""
-    return straight_mass_points(model.mp_alpha, path_points(model, kin))
+def mass_points(model, kin: Kinematics, method: str | None = None) -> PointSet:
+    """Mass-point kinematics of all muscles, (nm, K): ``x_k``, ``J_kq``, ``J̇_kq q̇`` (METHOD §4–§5).
+
+    Paths of two points only (P = 2) take the Type I formula. Otherwise the
+    Type II chain of :mod:`.viapoints`: ``method`` "analytic" (supplement eqs.
+    1–21) or "autodiff" (forward-mode autodiff of the closed form, METHOD
+    §5.2); default ``model.mass_point_method``. Both give the same numbers to
+    rounding; docs/BENCHMARKS.md says which is faster.
+    """
+    pts = path_points(model, kin)
+    if model.path_mask.shape[1] == 2:
+        return straight_mass_points(model.mp_alpha, pts)
+    method = method or model.mass_point_method
+    if method not in MASS_POINT_METHODS:
+        raise ValueError(f"unknown mass-point method {method!r}; known: {', '.join(MASS_POINT_METHODS)}")
+    fn = viapoint_mass_points if method == "analytic" else autodiff_mass_points
+    return fn(model.path_mask, model.mp_alpha, pts, path_point_velocities(model, kin))
+
+
+def closed_form_mass_points(model, q):
+    """Mass-point positions (…, nm, K, 3) m by the closed form: each at arc-length fraction α_k of its path (METHOD §5.2)."""
+
+    def one(qq):
+        x = path_points(model, forward_kinematics(model, qq)).x
+        if model.path_mask.shape[1] == 2:
+            a = model.mp_alpha[..., None]
+            return (1 - a) * x[:, None, 0] + a * x[:, None, 1]
+        return closed_form_points(model.path_mask, model.mp_alpha, x)
+
+    return _batch(one, q)
 
 
 def mass_point_positions(model, q):
     """World positions of every muscle's mass points, (…, nm, K, 3) m.
 
-    Padded entries (muscles with fewer than K points) have zero mass in ``model.mp_mass``.
+    Padded entries (muscles with fewer than K points) have zero mass in
+    ``model.mp_mass``. Computed by the closed form (METHOD §5.2), whose values
+    are the same operations as the positions of :func:`mass_points`; it skips
+    the Jacobian chain, which keeps position-only autodiff cheap.
     """
-    return _batch(lambda qq: mass_points(model, forward_kinematics(model, qq)).x, q)
+    return closed_form_mass_points(model, q)

@@ -1,0 +1,260 @@
+"""Core-engine benchmark (issue 2): compile time and per-step time.
+
+Cases
+-----
+* the example arm (2 DOF, 5 straight muscles) with massless muscles
+  (``inertial=False``; the builder needs K >= 1, so "0 mass points" means
+  massless muscles, which still carry one zero-mass padding point each), and
+  with K = 10 and K = 50 mass points per muscle;
+* a synthetic 4-body chain (revolute, universal, spherical, revolute: 7 DOF)
+  with 100 random straight inertial muscles (K = 10), built with
+  :class:`musculax.ModelBuilder`.
+
+For each case: compile time (``jax.jit(f).lower(...).compile()``) and per-step
+time of ``musculax.simulate`` with semi-implicit Euler and RK4 (a
+``lax.scan`` of ``--steps`` steps, per-step = run time / steps), and the time
+of one jitted call of ``mass_matrix`` and ``forward_dynamics`` (these include
+the fixed dispatch cost of a jitted call, reported separately). Times are the
+median of ``--repeats`` runs after one warm-up, each ended with
+``block_until_ready``.
+
+A second part measures compile time of ``forward_kinematics`` and
+``dynamics_terms`` on chains and binary trees of 4, 8, 16, 32 revolute bodies.
+
+Run:  .venv/bin/python benchmarks/bench_core.py [--write docs/BENCHMARKS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import re
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import musculax as mx
+from musculax.dynamics import dynamics_terms
+from musculax.kinematics import forward_kinematics
+
+SECTION = "## Core engine (issue 2)"
+
+NOTES = """\
+Findings (commit 8af5de0 plus other sessions' uncommitted work in the shared tree, Type I code path unchanged; the CPU was shared with other jobs, load average 5-8 on 2 cores,
+so absolute times are inflated and noisy, ratios within one run are the useful part):
+
+* **Per-step cost grows with muscles × mass points.** `dynamics_terms` forms every mass point's Jacobian
+  (nm, K, 3, nq) and contracts `Σ m_k J_kᵀ J_k` per point, so muscle cost is O(nm·K·nq²): the arm with
+  K = 50 costs 2.3-2.7× the massless arm, and 100 muscles × K = 10 on a 7-DOF chain costs ~20×.
+  In a separate check (`dynamics_terms` in a `fori_loop`, 100 muscles, 7 DOF) the current code took
+  ~390 µs (K = 10) and ~2270 µs (K = 50) per evaluation.
+* **Proposed fix (exact for Type I):** since `J_k = (1−α_k) J_o + α_k J_i`, the mass-point sums collapse to
+  per-muscle coefficients `c00 = Σ m_k(1−α_k)²`, `c01 = Σ m_k α_k(1−α_k)`, `c11 = Σ m_k α_k²`,
+  `w0 = Σ m_k(1−α_k)`, `w1 = Σ m_k α_k`: `ΔM = c00 J_oᵀJ_o + c01 (J_oᵀJ_i + J_iᵀJ_o) + c11 J_iᵀJ_i`,
+  `Δf = J_oᵀ(w0 g − c00 b_o − c01 b_i) + J_iᵀ(w1 g − c01 b_o − c11 b_i)`. Cost O(nm·nq²), independent of K;
+  the same check gave ~216 µs (K = 10) and ~126 µs (K = 50), agreeing with the current assembly to 1e-15.
+  Type II paths (mass points change segment) cannot use it; there a single GEMM `AᵀA` with
+  `A = √m_k J_k` reshaped to (nm·K·3, nq) was ~1.4× faster than the einsum at K = 50 (no gain at K = 10).
+* **Compile time grows linearly with tree depth** (the level sweep is a Python loop unrolled at trace time,
+  ~200 HLO instructions per level): a 32-body chain takes ~30 s, a 32-body binary tree (depth 6) ~10 s.
+  A 3-body arm already needs 2.5-4 s for `forward_dynamics` (≈0.6 s function tables, ≈0.6 s `joint_local`,
+  the rest the level sweep and dynamics). Proposed fix: sweep the levels with `jax.lax.scan` over a static
+  padded (n_levels, max_width) table of body indices (padding writes into a scratch row nb), making the
+  trace independent of depth; and keep the parent indices of each level as static numpy arrays instead of
+  gathering through the traced `model.parent`. About half of compile time is LLVM backend optimisation
+  (`XLA_FLAGS=--xla_backend_optimization_level=0` halved it).
+* `ModelBuilder.build()` jit-compiles `muscle_lengths_and_segments` for its zero-length-path check
+  (~1.3-1.7 s per arm build); a NumPy forward-kinematics pass would make building free of compilation.
+"""
+
+
+# ------------------------------------------------------------------ models
+def synthetic_model(n_muscles=100, mass_points=10, seed=0):
+    """A 4-body chain (revolute, universal, spherical, revolute) with random straight inertial muscles."""
+    rng = np.random.default_rng(seed)
+    b = mx.ModelBuilder(gravity=(0.0, -9.81, 0.0), name="synthetic")
+    kinds = [("revolute", 1), ("universal", 2), ("spherical", 3), ("revolute", 1)]
+    names = ["ground"]
+    nc = 0
+    for i, (kind, n) in enumerate(kinds):
+        name = f"seg{i}"
+        b.add_body(mx.Body(name, 2.0, (0.0, -0.15, 0.0), (0.02, 0.005, 0.02, 0, 0, 0)))
+        b.add_joint(mx.Joint(f"j{i}", kind, names[-1], name,
+                             parent_frame=mx.Frame((0.0, -0.3 if i else 0.0, 0.0)),
+                             coordinates=[f"q{nc + k}" for k in range(n)]))
+        nc += n
+        names.append(name)
+    for k in range(n_muscles):
+        a, c = sorted(rng.choice(len(names), 2, replace=False))  # two distinct bodies, origin proximal
+        o = (rng.uniform(-0.03, 0.03), rng.uniform(-0.25, -0.05), rng.uniform(-0.03, 0.03))
+        i = (rng.uniform(-0.03, 0.03), rng.uniform(-0.25, -0.05), rng.uniform(-0.03, 0.03))
+        b.add_muscle(mx.Muscle(f"m{k}", [(names[a], o), (names[c], i)], mass=rng.uniform(0.05, 0.3),
+                               mass_points=mass_points))
+    return b.build()
+
+
+def revolute_tree(n, branched=False):
+    """``n`` revolute bodies: a chain (depth n) or a binary tree (depth ~log2 n)."""
+    b = mx.ModelBuilder()
+    for i in range(n):
+        b.add_body(mx.Body(f"b{i}", 1.0, (0.0, -0.1, 0.0), (0.01, 0.01, 0.01, 0, 0, 0)))
+        parent = ("ground" if i == 0 else f"b{(i - 1) // 2}") if branched else ("ground" if i == 0 else f"b{i - 1}")
+        b.add_joint(mx.Joint(f"j{i}", "revolute", parent, f"b{i}",
+                             parent_frame=mx.Frame((0.0, -0.2 if i else 0.0, 0.0)), coordinates=[f"q{i}"]))
+    return b.build()
+
+
+# ----------------------------------------------------------------- timing
+def compile_fn(fn, *args):
+    """Return (compiled, seconds to trace+lower+compile, optimized HLO instruction count)."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    dt = time.perf_counter() - t0
+    try:
+        n_hlo = sum(1 for line in compiled.as_text().splitlines() if " = " in line)
+    except Exception:  # pragma: no cover - as_text is best effort
+        n_hlo = -1
+    return compiled, dt, n_hlo
+
+
+def run_time(compiled, *args, repeats=5):
+    jax.block_until_ready(compiled(*args))  # warm-up
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def bench_case(label, model, steps, repeats, dt=1e-4):
+    q = model.q_default + 0.3 * jnp.linspace(0.5, 1.0, model.nq)
+    q = jnp.clip(q, model.q_lower + 1e-3, model.q_upper - 1e-3)
+    qd = jnp.linspace(-1.0, 1.0, model.nq)
+    tau = jnp.zeros(model.nq)
+    row = {"label": label, "nq": model.nq, "nm": model.n_muscles, "K": int(model.mp_alpha.shape[-1])}
+    for integ in ("semi_implicit_euler", "rk4"):
+        def sim(m, q0, qd0, integ=integ):
+            return mx.simulate(m, mx.State(q0, qd0), None, dt, steps, integ).q[-1]
+
+        c, tc, nh = compile_fn(sim, model, q, qd)
+        row[f"{integ}_compile"] = tc
+        row[f"{integ}_step"] = run_time(c, model, q, qd, repeats=repeats) / steps
+    c, tc, nh = compile_fn(lambda m, a: mx.mass_matrix(m, a), model, q)
+    row["M_compile"], row["M_call"] = tc, run_time(c, model, q, repeats=repeats * 20)
+    c, tc, nh = compile_fn(lambda m, a, b, t: mx.forward_dynamics(m, a, b, t), model, q, qd, tau)
+    row["fd_compile"], row["fd_call"], row["fd_hlo"] = tc, run_time(c, model, q, qd, tau, repeats=repeats * 20), nh
+    return row
+
+
+def dispatch_floor(repeats):
+    c, _, _ = compile_fn(lambda a: a + 1.0, jnp.zeros(2))
+    return run_time(c, jnp.zeros(2), repeats=repeats * 20)
+
+
+# ---------------------------------------------------------------- report
+def us(x):
+    return f"{x * 1e6:.1f}"
+
+
+def tables(rows, scaling, floor):
+    base = rows[0]
+    out = [
+        "| model | nq | muscles | K | compile Euler (s) | step Euler (µs) | ×base | compile RK4 (s) | step RK4 (µs) | ×base "
+        "| mass_matrix call (µs) | forward_dynamics call (µs) | forward_dynamics compile (s) | fd HLO instrs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        e, k = r["semi_implicit_euler_step"], r["rk4_step"]
+        out.append(
+            f"| {r['label']} | {r['nq']} | {r['nm']} | {r['K']} | {r['semi_implicit_euler_compile']:.2f} | {us(e)} "
+            f"| {e / base['semi_implicit_euler_step']:.2f} | {r['rk4_compile']:.2f} | {us(k)} | {k / base['rk4_step']:.2f} "
+            f"| {us(r['M_call'])} | {us(r['fd_call'])} | {r['fd_compile']:.2f} | {r['fd_hlo']} |"
+        )
+    out.append("")
+    out.append(f"Dispatch floor (one jitted call of `a + 1`): {us(floor)} µs; the single-call columns include it.")
+    if scaling:
+        out += [
+            "",
+            "Compile time (s) of `forward_kinematics` and `dynamics_terms` vs. body count (revolute joints; "
+            "optimized HLO instruction count in brackets):",
+            "",
+            "| tree | bodies | depth | forward_kinematics (s) | dynamics_terms (s) |",
+            "|---|---|---|---|---|",
+        ]
+        for s in scaling:
+            out.append(f"| {s['tree']} | {s['n']} | {s['depth']} | {s['fk']:.2f} [{s['fk_hlo']}] | {s['dyn']:.2f} [{s['dyn_hlo']}] |")
+    return "\n".join(out)
+
+
+def write_section(path, body):
+    text = open(path).read() if os.path.exists(path) else "# Benchmarks\n"
+    section = f"{SECTION}\n\n{body.rstrip()}\n"
+    pat = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.M | re.S)
+    if pat.search(text):
+        text = pat.sub(lambda _: section + "\n", text, count=1).rstrip() + "\n"
+    else:
+        text = text.rstrip() + "\n\n" + section
+    with open(path, "w") as f:
+        f.write(text)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=1000, help="steps per timed simulate call")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-scaling", action="store_true", help="skip the compile-time vs body-count part")
+    ap.add_argument("--write", metavar="MD", help="replace the '%s' section of this markdown file" % SECTION)
+    args = ap.parse_args(argv)
+
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cases = [
+        ("arm, massless muscles", mx.models.arm(inertial=False, mass_points=1)),
+        ("arm, K=10", mx.models.arm(mass_points=10)),
+        ("arm, K=50", mx.models.arm(mass_points=50)),
+        ("synthetic chain, 100 muscles, K=10", synthetic_model(100, 10)),
+    ]
+    rows = []
+    for label, model in cases:
+        rows.append(bench_case(label, model, args.steps, args.repeats))
+        print(f"done: {label}", file=sys.stderr, flush=True)
+    floor = dispatch_floor(args.repeats)
+
+    scaling = []
+    if not args.no_scaling:
+        for branched in (False, True):
+            for n in (4, 8, 16, 32):
+                m = revolute_tree(n, branched)
+                q, qd = jnp.full(m.nq, 0.1), jnp.ones(m.nq)
+                _, tfk, hfk = compile_fn(lambda mm, a, b: forward_kinematics(mm, a, b), m, q, qd)
+                _, tdy, hdy = compile_fn(lambda mm, a, b: dynamics_terms(mm, a, b), m, q, qd)
+                scaling.append({"tree": "binary tree" if branched else "chain", "n": n, "depth": len(m.levels),
+                                "fk": tfk, "dyn": tdy, "fk_hlo": hfk, "dyn_hlo": hdy})
+                print(f"done: {'tree' if branched else 'chain'} {n}", file=sys.stderr, flush=True)
+
+    load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    cmd = "python benchmarks/bench_core.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    header = (
+        f"Command: `{cmd.strip()}`  \n"
+        f"Date: {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}  \n"
+        f"Machine: {os.cpu_count()} cores ({platform.processor() or platform.machine()}), CPU backend, "
+        f"JAX {jax.__version__}, float64; load average {load0:.1f} at start, {load1:.1f} at end.  \n"
+        f"Per-step times: `musculax.simulate` scan of {args.steps} steps, dt = 1e-4, median of {args.repeats}; "
+        f"×base = per-step cost relative to the massless arm. \"Massless\" = `arm(inertial=False)`: "
+        "the builder needs K ≥ 1, so each muscle keeps one zero-mass padding point that is still computed."
+    )
+    body = header + "\n\n" + tables(rows, scaling, floor) + "\n\n" + NOTES
+    print(body)
+    if args.write:
+        write_section(args.write, body)
+        print(f"wrote section to {args.write}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
