@@ -9,6 +9,7 @@ import pytest
 
 import musculax as mx
 from musculax import spatial
+from musculax.paths import mass_points
 
 JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]
 
@@ -115,23 +116,30 @@ def twist_rate_oracle(model, q, qd):
 
 
 def lagrangian_terms(model, q, qd):
-    """Mass matrix and bias from T(q, q̇), V(q) built from positions only (Euler–Lagrange)."""
+    """Mass matrix and bias from T(q, q̇) = ½ q̇ᵀ M(q) q̇ and V(q) built from positions only.
+
+    ``M(q)`` comes from forward-mode Jacobians of the body COM positions, body
+    rotations and mass-point positions (``body_transforms`` and
+    ``mass_point_positions`` alone); the bias is Euler–Lagrange,
+    ``∂T/∂q − Ṁ q̇ − ∂V/∂q − damping``. Forward mode throughout keeps the trace small.
+    """
     g = model.gravity
 
     def positions(x):
-        R, p = mx.body_transforms(model, x)
-        com = spatial.matvec(R, model.body_com) + p
-        mp = mx.mass_point_positions(model, x) if model.n_muscles else jnp.zeros((0, 1, 3))
-        return R, com, mp
+        kin = mx.forward_kinematics(model, x)  # positions only: R, p and the mass points' x
+        com = spatial.matvec(kin.R, model.body_com) + kin.p
+        mp = mass_points(model, kin).x if model.n_muscles else jnp.zeros((0, 1, 3))
+        return kin.R, com, mp
 
-    def T(x, v):
-        (R, com, mp), (Rd, comd, mpd) = jax.jvp(positions, (x,), (v,))
-        w = unskew(Rd @ jnp.swapaxes(R, -1, -2))  # world angular velocity
+    def M_of(x):
+        R, _, _ = positions(x)
+        dR, dcom, dmp = jax.jacfwd(positions)(x)  # (..., nq)
+        Jw = unskew(jnp.einsum("bijq,bkj->qbik", dR, R))  # world angular velocity per unit q̇_q: (nq, nb, 3)
         Iw = R @ model.body_inertia @ jnp.swapaxes(R, -1, -2)
-        t = 0.5 * jnp.sum(model.body_mass * jnp.sum(comd**2, -1)) + 0.5 * jnp.sum(w * spatial.matvec(Iw, w))
+        M = jnp.einsum("b,biq,bir->qr", model.body_mass, dcom, dcom) + jnp.einsum("qbi,bij,rbj->qr", Jw, Iw, Jw)
         if model.n_muscles:
-            t = t + 0.5 * jnp.sum(model.mp_mass * jnp.sum(mpd**2, -1))
-        return t
+            M = M + jnp.einsum("mk,mkiq,mkir->qr", model.mp_mass, dmp, dmp)
+        return M
 
     def V(x):
         _, com, mp = positions(x)
@@ -140,10 +148,10 @@ def lagrangian_terms(model, q, qd):
             v = v - jnp.sum(model.mp_mass * (mp @ g))
         return v
 
-    M = jax.hessian(T, argnums=1)(q, qd)
-    dTdq = jax.grad(T, 0)(q, qd)
-    mixed = jax.jacfwd(jax.grad(T, 1), 0)(q, qd)  # ∂²T/∂q̇∂q
-    bias = dTdq - mixed @ qd - jax.grad(V)(q) - model.damping * qd
+    dM, M = jax.jacfwd(lambda x: (M_of(x), M_of(x)), has_aux=True)(q)  # dM[i, j, k] = ∂M_ij/∂q_k
+    dTdq = 0.5 * jnp.einsum("i,ijk,j->k", qd, dM, qd)
+    Mdot_qd = jnp.einsum("ijk,k,j->i", dM, qd, qd)
+    bias = dTdq - Mdot_qd - jax.jacfwd(V)(q) - model.damping * qd
     return M, bias
 
 

@@ -253,4 +253,5 @@ def test_physiological_and_explicit_masses(leg_doc):
 def test_rajagopal_loads():
     with pytest.warns(mx.io.OsimWarning, match="wrapping not yet applied"):
         m = mx.load_osim(MODELS / "Rajagopal2016.osim")
-    assert m.nq == 31 and m.n_muscles == 80 and "mtp_angle_r" not in m.coordinate_names  # locked
+    # 39 coordinates, 8 locked, 2 coupled (dependent)
+    assert m.nq == 29 and m.n_muscles == 80 and "mtp_angle_r" not in m.coordinate_names  # locked

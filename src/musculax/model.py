@@ -637,13 +637,26 @@ def _point_role(k, n):
     return "origin" if k == 0 else "insertion" if k == n - 1 else "path point"
 
 
+_CHECK_CACHE: dict = {}
+
+
+def _compiled_once(fn, *args):
+    """Run ``fn`` compiled with cheap backend optimisation (a one-off check), cached per structure and shapes."""
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    key = (fn, tree, tuple((x.shape, x.dtype) for x in leaves))
+    if key not in _CHECK_CACHE:
+        opts = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+        _CHECK_CACHE[key] = jax.jit(fn).lower(*args).compile(compiler_options=opts)
+    return _CHECK_CACHE[key](*args)
+
+
 def _check_paths(model: Model):
     """Refuse muscles whose path has zero length in the default pose."""
     if model.n_muscles == 0:
         return
     from .paths import muscle_lengths_and_segments
 
-    L, seg = jax.jit(muscle_lengths_and_segments)(model, model.q_default)
+    L, seg = _compiled_once(muscle_lengths_and_segments, model, model.q_default)
     seg = np.asarray(seg)
     mask = np.asarray(model.path_mask)
     for mi, name in enumerate(model.muscle_names):
