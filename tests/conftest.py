@@ -9,7 +9,7 @@ import pytest
 
 import musculax as mx
 from musculax import spatial
-from musculax.paths import mass_points
+from musculax.paths import mass_point_x
 
 JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]
 
@@ -128,7 +128,7 @@ def lagrangian_terms(model, q, qd):
     def positions(x):
         kin = mx.forward_kinematics(model, x)  # positions only: R, p and the mass points' x
         com = spatial.matvec(kin.R, model.body_com) + kin.p
-        mp = mass_points(model, kin).x if model.n_muscles else jnp.zeros((0, 1, 3))
+        mp = mass_point_x(model, kin) if model.n_muscles else jnp.zeros((0, 1, 3))  # closed form
         return kin.R, com, mp
 
     def M_of(x):

@@ -50,6 +50,7 @@ from .dynamics import (  # noqa: E402
     potential_energy,
     total_energy,
 )
+from .dynamics.motion import inverse_dynamics_motion  # noqa: E402
 from .integrators import State, Trajectory, simulate  # noqa: E402
 from . import models  # noqa: E402
 from . import io  # noqa: E402
@@ -62,7 +63,7 @@ __all__ = [
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "Multiplier", "Muscle",
     "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
     "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
-    "forward_kinematics", "inverse_dynamics", "io", "kinetic_energy", "length_jacobian", "load_osim",
+    "forward_kinematics", "inverse_dynamics", "inverse_dynamics_motion", "io", "kinetic_energy", "length_jacobian", "load_osim",
     "mass_matrix", "mass_point_positions", "models", "moment_arms", "muscle_generalized_forces",
     "muscle_lengths", "potential_energy", "simulate", "total_energy",
 ]

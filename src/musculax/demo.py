@@ -97,6 +97,8 @@ def format_summary(s) -> str:
         lines.append(f"  peak {c} difference, inertial vs massless muscles: {v:.3f} deg")
     for k, v in s["relative_energy_drift"].items():
         lines.append(f"  relative energy drift ({k}): {v:.2e}")
+    lines.append("  (with path points the inertial run's energy steps where a mass point passes a path point:")
+    lines.append("   the sliding material turns a corner there, so its velocity jumps; see docs/ARCHITECTURE.md)")
     lines.append(f"  figure: {s['figure']}")
     lines.append(f"  wall time {s['wall_time_s']:.1f} s (including compilation)")
     return "\n".join(lines)

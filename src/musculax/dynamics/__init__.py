@@ -5,17 +5,19 @@
 with ``M_q = J_mqᵀ M_m J_mq`` and ``f_q = J_mqᵀ (f_m − M_m J̇_mq q̇)`` assembled
 from the kinematics stage; per body ``f_i = ad(φ_i)ᵀ M_i φ_i + gravity``.
 Passive coordinate damping and stiffness are part of the bias. Every public
-function accepts leading batch dimensions on its state arguments.
+function is jitted (compiled once per model structure and input shape) and
+accepts leading batch dimensions on its state arguments.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
 from .. import spatial
 from ..kinematics import _batch, forward_kinematics
-from ..paths import lengths_from_points, mass_points, path_points
+from ..paths import lengths_from_points, mass_point_x, mass_points, path_points
 
 
 def _body_inertias(model):
@@ -68,17 +70,20 @@ def _muscle_mass_terms(model, kin):
     return B.T @ A, jnp.einsum("mk,mkji,mkj->i", m, mp.jac, g - mp.bias)
 
 
+@jax.jit
 def mass_matrix(model, q):
     """Joint-space mass matrix including muscle mass, (…, nq, nq) kg·m² / kg."""
     return _batch(lambda qq: dynamics_terms(model, qq, jnp.zeros_like(qq))[0], q)
 
 
+@jax.jit
 def bias_force(model, q, qd):
     """Right-hand side without controls or external forces, (…, nq): Coriolis,
     centrifugal, gravity (bodies and mass points), damping and stiffness."""
     return _batch(lambda a, b: dynamics_terms(model, a, b)[1], q, qd)
 
 
+@jax.jit
 def forward_dynamics(model, q, qd, tau):
     """Accelerations q̈ (…, nq) under generalized forces ``tau`` (…, nq) (controls + external)."""
 
@@ -89,6 +94,7 @@ def forward_dynamics(model, q, qd, tau):
     return _batch(one, q, qd, jnp.broadcast_to(tau, jnp.shape(q)))
 
 
+@jax.jit
 def inverse_dynamics(model, q, qd, qdd):
     """Generalized forces ``τ = M q̈ − f`` (…, nq) that produce ``qdd``, muscle mass included."""
 
@@ -99,6 +105,7 @@ def inverse_dynamics(model, q, qd, qdd):
     return _batch(one, q, qd, qdd)
 
 
+@jax.jit
 def kinetic_energy(model, q, qd):
     """``T = ½ q̇ᵀ M q̇`` (…,) J, bodies and muscle mass points."""
 
@@ -108,6 +115,7 @@ def kinetic_energy(model, q, qd):
     return _batch(one, q, qd)
 
 
+@jax.jit
 def potential_energy(model, q):
     """Gravity (bodies and mass points) plus coordinate springs, (…,) J."""
 
@@ -116,18 +124,20 @@ def potential_energy(model, q):
         com = spatial.matvec(kin.R, model.body_com) + kin.p
         V = -jnp.sum(model.body_mass * (com @ model.gravity))
         if model.n_muscles:
-            x = mass_points(model, kin).x
+            x = mass_point_x(model, kin)
             V = V - jnp.sum(model.mp_mass * (x @ model.gravity))
         return V + 0.5 * jnp.sum(model.stiffness * (qq - model.q_rest) ** 2)
 
     return _batch(one, q)
 
 
+@jax.jit
 def total_energy(model, q, qd):
     """``T + V`` (…,) J."""
     return kinetic_energy(model, q, qd) + potential_energy(model, q)
 
 
+@jax.jit
 def muscle_generalized_forces(model, q, tension):
     """Generalized forces ``τ = −J_Lqᵀ T`` (…, nq) of tendon tensions ``tension`` (…, nm) N (METHOD §6)."""
 

@@ -119,6 +119,7 @@ def forward_kinematics(model, q, qd=None) -> Kinematics:
     return Kinematics(R, p, tw, J, a, qa, qda)
 
 
+@jax.jit
 def body_transforms(model, q):
     """World transforms of all bodies: ``(R, p)`` with shapes (…, nb, 3, 3), (…, nb, 3).
 

@@ -86,11 +86,13 @@ def muscle_lengths_and_segments(model, q):
     return jnp.sum(l, -1), l
 
 
+@jax.jit
 def muscle_lengths(model, q):
     """Path lengths of all muscles, (…, nm) m. Accepts leading batch dimensions."""
     return _batch(lambda qq: muscle_lengths_and_segments(model, qq)[0], q)
 
 
+@jax.jit
 def length_jacobian(model, q):
     """``J_Lq = ∂L/∂q`` (…, nm, nq)."""
 
@@ -101,6 +103,7 @@ def length_jacobian(model, q):
     return _batch(one, q)
 
 
+@jax.jit
 def moment_arms(model, q):
     """Moment arms ``r = −∂L/∂q`` (…, nm, nq) in m (rotational) or dimensionless (translational), OpenSim's sign."""
     return -length_jacobian(model, q)
@@ -125,19 +128,22 @@ def mass_points(model, kin: Kinematics, method: str | None = None) -> PointSet:
     return fn(model.path_mask, model.mp_alpha, pts, path_point_velocities(model, kin))
 
 
+def mass_point_x(model, kin: Kinematics):
+    """Mass-point positions (nm, K, 3) m from a kinematics record, by the closed form (METHOD §5.1–§5.2)."""
+    x = path_points(model, kin).x
+    if model.path_mask.shape[1] == 2:
+        a = model.mp_alpha[..., None]
+        return (1 - a) * x[:, None, 0] + a * x[:, None, 1]
+    return closed_form_points(model.path_mask, model.mp_alpha, x)
+
+
+@jax.jit
 def closed_form_mass_points(model, q):
     """Mass-point positions (…, nm, K, 3) m by the closed form: each at arc-length fraction α_k of its path (METHOD §5.2)."""
-
-    def one(qq):
-        x = path_points(model, forward_kinematics(model, qq)).x
-        if model.path_mask.shape[1] == 2:
-            a = model.mp_alpha[..., None]
-            return (1 - a) * x[:, None, 0] + a * x[:, None, 1]
-        return closed_form_points(model.path_mask, model.mp_alpha, x)
-
-    return _batch(one, q)
+    return _batch(lambda qq: mass_point_x(model, forward_kinematics(model, qq)), q)
 
 
+@jax.jit
 def mass_point_positions(model, q):
     """World positions of every muscle's mass points, (…, nm, K, 3) m.
 
