@@ -68,9 +68,14 @@ def rel(a, b):
     return float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))
 
 
-def test_gradient_through_simulation_matches_finite_differences(arm_model):
+def test_gradient_through_simulation_matches_finite_differences():
+    # reverse mode through the scan; straight muscles keep the compile small (the path-point
+    # chain's gradients are tested in test_viapoints.py)
+    arm_model = mx.models.arm(path_points=False, mass_points=3)
+
+    @jax.jit
     def loss(tau):
-        tr = mx.simulate(arm_model, mx.State(jnp.array([0.3, 0.6]), jnp.zeros(2)), tau, dt=2e-3, n_steps=100)
+        tr = mx.simulate(arm_model, mx.State(jnp.array([0.3, 0.6]), jnp.zeros(2)), tau, dt=4e-3, n_steps=50, integrator="semi_implicit_euler")
         return jnp.sum(tr.q[-1] ** 2)
 
     tau = jnp.array([0.5, -0.2])

@@ -1,5 +1,6 @@
 """The .osim loader: OpenSim's spline, error reporting, unsupported parts, muscle-mass options."""
 
+import re
 import warnings
 from pathlib import Path
 
@@ -168,14 +169,16 @@ def test_unsupported_forces_and_constraints(tmp_path):
 
 def test_one_warning_lists_what_is_not_applied():
     with pytest.warns(mx.io.OsimWarning) as rec:
-        model = mx.load_osim(MODELS / "leg6dof9musc.osim")
+        model = mx.load_osim(MODELS / "arm26.osim")
     assert len(rec) == 1
-    msg = str(rec[0].message)
-    for name in ("psoas_r", "rect_fem_r", "vas_int_r", "med_gas_r", "ConditionalPathPoint", "MovingPathPoint"):
-        assert name in msg
+    assert re.search("wrapping not yet applied.*TRIlonghh.*WrapEllipsoid", str(rec[0].message))
     assert "not applied" in model.summary()
-    with pytest.warns(mx.io.OsimWarning, match="wrapping not yet applied.*TRIlonghh.*WrapEllipsoid"):
-        mx.load_osim(MODELS / "arm26.osim")
+    # conditional and moving path points are applied: every leg6dof9musc muscle loads, nothing to warn about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", mx.io.OsimWarning)
+        leg = mx.load_osim(MODELS / "leg6dof9musc.osim")
+    assert {"psoas_r", "rect_fem_r", "vas_int_r", "med_gas_r"} <= set(leg.muscle_names) and leg.n_muscles == 9
+    assert "not applied" not in leg.summary()
 
 
 def test_parsed_special_path_points_and_wraps():
@@ -222,7 +225,7 @@ def test_fraction_keeps_total_mass(name, f):
 def test_fraction_split_by_volume(leg_doc):
     m = _load(MODELS / "leg6dof9musc.osim", fraction=0.5)
     # soleus (tibia_r, calcn_r) shares those bodies with other muscles in proportion to F_max * L_opt
-    loaded = [mm for mm in leg_doc.muscles if mm.straight_path]
+    loaded = list(leg_doc.muscles)  # every muscle loads, conditional and moving points included
     bodies = {b.name: b.mass for b in leg_doc.bodies}
     expected = 0.0
     sol = next(mm for mm in loaded if mm.name == "soleus_r")

@@ -140,8 +140,8 @@ def test_inverse_dynamics_without_muscle_forces(case):
 
 def test_path_lengths_and_moment_arms(case):
     model, k = case["model"], case["muscles"]
-    # every muscle without a wrap object that the builder accepted is compared
-    expected = {"arm26": 1, "leg6dof9musc": 5, "Tug_of_War": 2, "double_pendulum": 0}[case["name"]]
+    # every muscle without a wrap object is compared (leg6dof9musc: all nine, with conditional and moving points)
+    expected = {"arm26": 1, "leg6dof9musc": 9, "Tug_of_War": 2, "double_pendulum": 0}[case["name"]]
     assert len(k) >= expected
     if not k:
         assert model.n_muscles == 0

@@ -12,12 +12,14 @@ _jax.config.update("jax_enable_x64", True)
 from .errors import ModelError, MotionError  # noqa: E402
 from .model import (  # noqa: E402
     Body,
+    ConditionalPathPoint,
     Coordinate,
     Coupler,
     Frame,
     Joint,
     Model,
     ModelBuilder,
+    MovingPathPoint,
     Muscle,
     PathPoint,
     build_model,
@@ -59,8 +61,8 @@ from .io import load_osim  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "Body", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
-    "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "Multiplier", "Muscle",
+    "Body", "ConditionalPathPoint", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
+    "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "MovingPathPoint", "Multiplier", "Muscle",
     "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
     "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
     "forward_kinematics", "inverse_dynamics", "inverse_dynamics_motion", "io", "kinetic_energy", "length_jacobian", "load_osim",

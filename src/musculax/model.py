@@ -110,11 +110,52 @@ class PathPoint:
 
 
 @dataclasses.dataclass(frozen=True)
+class ConditionalPathPoint:
+    """A path point on ``body`` at ``location`` (m) that is part of the path only while
+    ``range[0] − 1e-5 ≤ coordinate ≤ range[1] + 1e-5`` (OpenSim's ConditionalPathPoint,
+    bounds inclusive with OpenSim's slack of 1e-5 rad or m, unclamped coordinate value).
+
+    ``coordinate`` is any model coordinate (independent, dependent or locked). An
+    inactive point is left out of the path: the path length, its Jacobian and (for
+    inertial muscles) the mass points and the mass matrix jump when it switches,
+    as in OpenSim. Origins and insertions cannot be conditional.
+    """
+
+    body: str
+    location: Sequence[float]
+    coordinate: str
+    range: Sequence[float]
+
+
+@dataclasses.dataclass(frozen=True)
+class MovingPathPoint:
+    """A path point whose location on ``body`` moves with coordinates (OpenSim's MovingPathPoint).
+
+    In the point's frame F the location is ``(fx(cx), fy(cy), fz(cz))`` m with
+    ``functions = (fx, fy, fz)`` (function specs of :mod:`musculax.joints.functions`;
+    ``None`` is the constant 0, OpenSim's default) and ``coordinates = (cx, cy, cz)``
+    (any model coordinate, dependent ones included; ``None``: the function is
+    evaluated at 0). As in OpenSim 4.6 each coordinate is clamped to its range
+    before the function is evaluated (so the point stops moving outside it). On
+    ``body`` the location is ``frame_translation + frame_rotation @ (fx, fy, fz)``
+    (identity for a point defined on the body itself).
+    """
+
+    body: str
+    functions: Sequence[object]
+    coordinates: Sequence[str | None]
+    frame_rotation: Sequence = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    frame_translation: Sequence[float] = (0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class Muscle:
     """A musculotendon.
 
     ``path``: origin, any number of path points, insertion, each a
-    :class:`PathPoint` or ``(body, (x, y, z))`` on any body. Straight-line
+    :class:`PathPoint` or ``(body, (x, y, z))`` on any body; interior points
+    may also be a :class:`ConditionalPathPoint`, and any point a
+    :class:`MovingPathPoint`. Straight-line
     (Type I) muscles have two points; with path points (Type II, METHOD
     §5.2) the material slides through them. ``mass`` (kg, 0 for a
     massless muscle) is spread over ``mass_points`` point masses at material
@@ -177,7 +218,19 @@ class Model:
     # muscles
     path_body: jax.Array  # (nm, P) int
     path_location: jax.Array  # (nm, P, 3)
-    path_mask: jax.Array  # (nm, P) bool
+    path_mask: jax.Array  # (nm, P) bool, static padding (see paths.path_activity for the run-time mask)
+    # conditional points (nm, P): active while lower − 1e-5 ≤ q_all[cond_coord] ≤ upper + 1e-5;
+    # every other point has bounds (−inf, inf)
+    path_cond_coord: jax.Array  # (nm, P) int, index into all coordinates
+    path_cond_lower: jax.Array  # (nm, P)
+    path_cond_upper: jax.Array  # (nm, P)
+    # moving points: body location = path_location + path_move_R @ f(clamp(q_all[path_move_coord]))
+    # with f one univariate function per component; fixed points have path_move_R = 0
+    path_move_R: jax.Array  # (nm, P, 3, 3)
+    path_move_coord: jax.Array  # (nm, P, 3) int, index into all coordinates
+    path_move_lower: jax.Array  # (nm, P, 3) clamp range of that coordinate
+    path_move_upper: jax.Array  # (nm, P, 3)
+    path_move_fn: _fn.FunctionTable  # nm·P·3 univariate functions (row-major over m, P, component)
     mp_alpha: jax.Array  # (nm, K) material fractions
     mp_mass: jax.Array  # (nm, K) kg, 0 for padding and massless muscles
     max_isometric_force: jax.Array  # (nm,)
@@ -193,6 +246,8 @@ class Model:
     levels: tuple = _static()  # body indices per tree depth (depth ≥ 1)
     parent_tuple: tuple = _static()  # parent body index per body (static copy of ``parent``)
     info: tuple = _static(default=())  # free-form (key, value) pairs for summary()
+    # which special path points occur ("conditional", "moving"): the path code skips what is absent
+    path_flags: tuple = _static(default=())
     # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
     mass_point_method: str = _static(default="analytic")
 
@@ -546,6 +601,16 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     pb = np.zeros((nm, P), np.int32)
     pl = np.zeros((nm, P, 3))
     pm = np.zeros((nm, P), bool)
+    cc = np.zeros((nm, P), np.int32)
+    clo = np.full((nm, P), -np.inf)
+    chi = np.full((nm, P), np.inf)
+    mR = np.zeros((nm, P, 3, 3))
+    mc = np.zeros((nm, P, 3), np.int32)
+    mlo = np.full((nm, P, 3), -np.inf)
+    mhi = np.full((nm, P, 3), np.inf)
+    mfn = [(0.0, [])] * (nm * P * 3)  # constant 0 for fixed and padded points
+    flags = set()
+    coord_range = {c.name: (float(c.range[0]), float(c.range[1])) for c in coords}
     alpha = np.zeros((nm, K))
     mpm = np.zeros((nm, K))
     hill = np.zeros((nm, 4))
@@ -556,16 +621,47 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         muscle_names.append(m.name)
         if len(m.path) < 2:
             raise ModelError(f"{where}: a path needs an origin and an insertion")
+        moving = np.zeros(len(m.path), bool)
         for k, pt in enumerate(m.path):
-            pt = pt if isinstance(pt, PathPoint) else PathPoint(*pt)
+            if not isinstance(pt, (PathPoint, ConditionalPathPoint, MovingPathPoint)):
+                pt = PathPoint(*pt)
             label = f"{where} point {k} ({_point_role(k, len(m.path))})"
             if pt.body not in bidx:
                 raise ModelError(f"{label}: unknown body {pt.body!r}")
             pb[mi, k] = bidx[pt.body]
-            pl[mi, k] = _vec(pt.location, 3, label)
             pm[mi, k] = True
+            if isinstance(pt, MovingPathPoint):
+                moving[k] = True
+                flags.add("moving")
+                pl[mi, k] = _vec(pt.frame_translation, 3, f"{label} frame_translation")
+                mR[mi, k] = _vec(pt.frame_rotation, 9, f"{label} frame_rotation").reshape(3, 3)
+                if len(pt.functions) != 3 or len(pt.coordinates) != 3:
+                    raise ModelError(f"{label}: a moving point needs 3 functions and 3 coordinates (x, y, z)")
+                for ax, (f, cn) in enumerate(zip(pt.functions, pt.coordinates)):
+                    alabel = f"{label} {'xyz'[ax]}_location"
+                    sc, factors = _fn.check_function(_fn.Constant(0.0) if f is None else f, alabel, 1)
+                    if cn is None:  # no coordinate: OpenSim evaluates the function at 0
+                        sc, factors = sc * float(np.prod([_pp_value(pp, 0.0) for pp, _ in factors])), []
+                    elif cn not in cidx:
+                        raise ModelError(f"{alabel}: unknown coordinate {cn!r}")
+                    else:
+                        mc[mi, k, ax] = cidx[cn]
+                        mlo[mi, k, ax], mhi[mi, k, ax] = coord_range[cn]
+                    mfn[(mi * P + k) * 3 + ax] = (sc, [(pp, 0) for pp, _ in factors])
+                continue
+            pl[mi, k] = _vec(pt.location, 3, label)
+            if isinstance(pt, ConditionalPathPoint):
+                if k == 0 or k == len(m.path) - 1:
+                    raise ModelError(f"{label}: an origin or insertion cannot be conditional")
+                if pt.coordinate not in cidx:
+                    raise ModelError(f"{label}: unknown coordinate {pt.coordinate!r}")
+                lo, hi = _vec(pt.range, 2, f"{label} range")
+                if lo > hi:
+                    raise ModelError(f"{label}: invalid range {tuple(pt.range)}")
+                flags.add("conditional")
+                cc[mi, k], clo[mi, k], chi[mi, k] = cidx[pt.coordinate], lo, hi
             # coincident neighbours on one body have zero length in every pose
-            if k and pb[mi, k] == pb[mi, k - 1] and np.allclose(pl[mi, k], pl[mi, k - 1], rtol=0, atol=1e-12):
+            if k and not moving[k - 1] and pb[mi, k] == pb[mi, k - 1] and np.allclose(pl[mi, k], pl[mi, k - 1], rtol=0, atol=1e-12):
                 raise ModelError(f"{where}: points {k - 1} ({_point_role(k - 1, len(m.path))}) and {k} "
                                  f"({_point_role(k, len(m.path))}) coincide (same body {pt.body!r}, same location)")
         mass_m = float(m.mass)
@@ -590,6 +686,10 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         hill[mi] = hp
 
     gravity = _vec(gravity, 3, "gravity")
+    try:
+        move_fn = _fn.build_table(mfn if mfn else [(0.0, [])], 1)
+    except ValueError as e:  # pragma: no cover - checked above per point
+        raise ModelError(str(e)) from None
 
     model = Model(
         body_mass=jnp.asarray(mass),
@@ -614,6 +714,14 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         path_body=jnp.asarray(pb),
         path_location=jnp.asarray(pl),
         path_mask=jnp.asarray(pm),
+        path_cond_coord=jnp.asarray(cc),
+        path_cond_lower=jnp.asarray(clo),
+        path_cond_upper=jnp.asarray(chi),
+        path_move_R=jnp.asarray(mR),
+        path_move_coord=jnp.asarray(mc),
+        path_move_lower=jnp.asarray(mlo),
+        path_move_upper=jnp.asarray(mhi),
+        path_move_fn=move_fn,
         mp_alpha=jnp.asarray(alpha),
         mp_mass=jnp.asarray(mpm),
         max_isometric_force=jnp.asarray(hill[:, 0]),
@@ -628,9 +736,17 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         levels=levels,
         parent_tuple=tuple(int(x) for x in parent),
         info=tuple(info),
+        path_flags=tuple(sorted(flags)),
     )
     _check_paths(model)
     return model
+
+
+def _pp_value(pp, x):
+    """Value of a compiled piecewise polynomial at ``x`` (build time, numpy)."""
+    seg = int(np.sum(x >= np.asarray(pp.breaks, float)))
+    u = x - pp.anchors[seg]
+    return float(sum(c * u**k for k, c in enumerate(pp.coeffs[seg])))
 
 
 def _point_role(k, n):
@@ -651,19 +767,21 @@ def _compiled_once(fn, *args):
 
 
 def _check_paths(model: Model):
-    """Refuse muscles whose path has zero length in the default pose."""
+    """Refuse muscles whose path has zero length in the default pose (between its active points)."""
     if model.n_muscles == 0:
         return
-    from .paths import muscle_lengths_and_segments
+    from .paths import muscle_lengths_and_segments, path_activity_at
 
     L, seg = _compiled_once(muscle_lengths_and_segments, model, model.q_default)
-    seg = np.asarray(seg)
-    mask = np.asarray(model.path_mask)
+    active = _compiled_once(path_activity_at, model, model.q_default)
+    seg, active = np.asarray(seg), np.asarray(active)
     for mi, name in enumerate(model.muscle_names):
-        n = int(mask[mi].sum())
-        for k in range(n - 1):
+        n = int(np.asarray(model.path_mask)[mi].sum())
+        idx = np.nonzero(active[mi])[0]  # segments run between consecutive active points
+        for k in range(len(idx) - 1):
             if seg[mi, k] < 1e-9:
+                a, b = int(idx[k]), int(idx[k + 1])
                 raise ModelError(
-                    f"muscle {name!r}: points {k} ({_point_role(k, n)}) and {k + 1} ({_point_role(k + 1, n)}) "
+                    f"muscle {name!r}: points {a} ({_point_role(a, n)}) and {b} ({_point_role(b, n)}) "
                     f"coincide in the default pose (segment length {seg[mi, k]:.3g} m)"
                 )

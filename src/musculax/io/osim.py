@@ -30,10 +30,15 @@ What maps to what
   ``max_isometric_force``, ``optimal_fiber_length``, ``tendon_slack_length``
   and ``pennation_angle_at_optimal`` are kept, the remaining scalar
   properties go to ``Muscle.params`` (with ``"type"``, the OpenSim class).
-* Path points: PathPoint; ConditionalPathPoint and MovingPathPoint are parsed
-  into :class:`ConditionalPathPoint` and :class:`MovingPathPoint`, but the
-  model's path code cannot evaluate them yet, so muscles containing them are
-  left out of the built model (listed in the warning and in ``model.info``).
+* Path points: PathPoint, ConditionalPathPoint and MovingPathPoint, parsed
+  into :class:`~musculax.model.PathPoint`,
+  :class:`~musculax.model.ConditionalPathPoint` and
+  :class:`~musculax.model.MovingPathPoint` with OpenSim's semantics:
+  a conditional point is active while its (unclamped) coordinate lies in its
+  range widened by 1e-5; a moving point's ``x_location`` … functions read
+  their coordinates clamped to the coordinates' ranges; a missing function is
+  the constant 0 and a missing coordinate socket evaluates the function at 0.
+  The points' locations are converted from their (offset) frames to bodies.
 * Wrap objects and PathWraps are parsed (:class:`WrapObject`,
   ``OsimMuscle.wraps``) and listed as "not yet applied": muscles that wrap are
   loaded with their straight path-point path.
@@ -79,7 +84,8 @@ from defusedxml.ElementTree import DefusedXMLParser
 from ..errors import ModelError
 from ..joints import TransformAxis
 from ..joints import functions as fn
-from ..model import GROUND, Body, Coordinate, Coupler, Frame, Joint, ModelBuilder, Muscle, PathPoint
+from ..model import (GROUND, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint, ModelBuilder,
+                     MovingPathPoint, Muscle, PathPoint)
 
 #: muscle density (kg/m³) and specific tension (Pa) of the "physiological" option
 MUSCLE_DENSITY = 1059.7
@@ -91,36 +97,6 @@ class OsimWarning(UserWarning):
 
 
 # ------------------------------------------------------------ parsed records
-@dataclasses.dataclass(frozen=True)
-class ConditionalPathPoint:
-    """A path point on ``body`` at ``location`` (m) that is part of the path only while
-    ``range[0] ≤ coordinate ≤ range[1]`` (OpenSim's ConditionalPathPoint, bounds inclusive).
-
-    ``coordinate`` is any model coordinate (independent, dependent or locked)."""
-
-    body: str
-    location: Sequence[float]
-    coordinate: str
-    range: Sequence[float]
-
-
-@dataclasses.dataclass(frozen=True)
-class MovingPathPoint:
-    """A path point whose location moves with coordinates (OpenSim's MovingPathPoint).
-
-    In the point's frame, the location is ``(fx(cx), fy(cy), fz(cz))`` m with
-    ``functions = (fx, fy, fz)`` (function specs of :mod:`musculax.joints.functions`)
-    and ``coordinates = (cx, cy, cz)``; on ``body`` it is
-    ``frame_translation + frame_rotation @ that`` (identity for a point on a body).
-    """
-
-    body: str
-    functions: Sequence[object]
-    coordinates: Sequence[str]
-    frame_rotation: Sequence = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    frame_translation: Sequence[float] = (0.0, 0.0, 0.0)
-
-
 @dataclasses.dataclass(frozen=True)
 class WrapObject:
     """A wrap surface fixed on ``body``: ``kind`` (WrapCylinder, WrapSphere, …),
@@ -163,7 +139,7 @@ class OsimMuscle:
 
     @property
     def straight_path(self) -> bool:
-        """True when every point is a fixed PathPoint (the builder can take it)."""
+        """True when every point is a fixed PathPoint (no conditional or moving points)."""
         return all(isinstance(p, PathPoint) for p in self.path)
 
 
@@ -806,10 +782,13 @@ def _muscle(doc, f, gp, frames, coord_owner, applies):
             fs, cs = [], []
             for ax in "xyz":
                 holder = el.find(f"{ax}_location")
-                if holder is None or len(holder) == 0:
-                    raise doc.error(el, f"missing <{ax}_location> function")
-                fs.append(_function(doc, holder[0]))
-                cs.append(_coord_ref(doc, el, (f"socket_{ax}_coordinate", f"{ax}_coordinate"), coord_owner))
+                if holder is None:  # before OpenSim 3.0
+                    holder = el.find(f"{ax.upper()}Attachment")
+                # OpenSim's defaults: no function is Constant(0); no coordinate evaluates at 0
+                fs.append(_function(doc, holder[0]) if holder is not None and len(holder) else None)
+                tags = (f"socket_{ax}_coordinate", f"{ax}_coordinate")
+                has = any((doc.text(el, t) or "").strip() for t in tags)
+                cs.append(_coord_ref(doc, el, tags, coord_owner) if has else None)
             pts.append(MovingPathPoint(body, tuple(fs), tuple(cs), tuple(map(tuple, R)), tuple(p)))
         else:
             raise doc.error(el, f"unsupported path point type {el.tag}")
@@ -921,12 +900,7 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
     """
     d = parse_osim(path, strict=strict)
     not_applied = list(d.not_applied)
-    loadable = [m for m in d.muscles if m.straight_path]
-    skipped = [m for m in d.muscles if not m.straight_path]
-    if skipped:
-        kinds = sorted({type(p).__name__ for m in skipped for p in m.path if not isinstance(p, PathPoint)})
-        not_applied.append(f"muscles with {' and '.join(kinds)} not loaded (path code cannot evaluate them yet): "
-                           f"{', '.join(m.name for m in skipped)}")
+    loadable = list(d.muscles)
     masses, scale, info = muscle_masses(d, loadable, muscle_mass, fraction, density, specific_tension)
     b = ModelBuilder(gravity=d.gravity, name=d.name, allow_degenerate_bodies=True)
     for body in d.bodies:

@@ -379,3 +379,26 @@ def check_function(f, where: str, n_inputs: int = 1):
     except (ValueError, TypeError) as e:
         raise ModelError(f"{where}: {e}") from None
     return scale, factors
+
+
+def evaluate_univariate(table: FunctionTable, x, xd, xdd_bias):
+    """Evaluate functions of one input each, with their time derivatives.
+
+    Every function reads its own input: ``x``, ``xd``, ``xdd_bias`` (n_out,)
+    are the inputs, their rates and their second time derivatives at zero
+    independent acceleration (all factors of function ``o`` read ``x[o]``;
+    ``table.slot`` is ignored). Cost O(n_out · P²), no (n_out, n_in) Jacobian.
+    Returns ``(y, dy/dx, ẏ, ÿ_bias)``, each (n_out,), with
+    ``ÿ_bias = y'' ẋ² + y' ẍ_bias``.
+    """
+    v, dv, ddv = _factor_values(table, jnp.broadcast_to(x[:, None], table.slot.shape))
+    P = v.shape[-1]
+    eye = jnp.eye(P, dtype=bool)
+    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)  # Π_{r≠p} f_r
+    mask2 = eye[:, None, :] | eye[None, :, :]
+    ex2 = jnp.prod(jnp.where(mask2[None], 1.0, v[:, None, None, :]), -1)  # Π_{t∉{p,r}} f_t
+    y = table.scale * jnp.prod(v, -1)
+    g = table.scale * jnp.sum(dv * ex1, -1)
+    off = jnp.where(eye[None], 0.0, dv[:, :, None] * dv[:, None, :] * ex2)
+    h = table.scale * (jnp.sum(ddv * ex1, -1) + jnp.sum(off, (-1, -2)))
+    return y, g, g * xd, h * xd * xd + g * xdd_bias

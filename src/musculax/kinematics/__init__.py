@@ -27,7 +27,9 @@ class Kinematics:
 
     ``R`` (nb,3,3) and ``p`` (nb,3): body → world; ``twist`` (nb,6) ``(ω, ν)``
     in body coordinates; ``jac`` (nb,6,nq) with ``twist = jac @ q̇``;
-    ``bias`` (nb,6) ``= J̇_mq q̇``; ``q_all``, ``qd_all`` (nf,) all coordinates.
+    ``bias`` (nb,6) ``= J̇_mq q̇``; ``q_all``, ``qd_all`` (nf,) all coordinates;
+    ``jac_all`` (nf,nq) ``= ∂q_all/∂q``; ``qdd_all`` (nf,) ``q̈_all`` at ``q̈ = 0``
+    (the last two serve path points that move with dependent coordinates).
     """
 
     R: jax.Array
@@ -37,6 +39,8 @@ class Kinematics:
     bias: jax.Array
     q_all: jax.Array
     qd_all: jax.Array
+    jac_all: jax.Array
+    qdd_all: jax.Array
 
 
 def coordinates_all(model, q, qd=None):
@@ -116,7 +120,7 @@ def forward_kinematics(model, q, qd=None) -> Kinematics:
         carry, _ = jax.lax.scan(level, carry, (jnp.asarray(lv), jnp.asarray(par_tab)),
                                 unroll=len(lv) <= _UNROLL_DEPTH)
     R, p, tw, J, a = (x[:nb] for x in carry)
-    return Kinematics(R, p, tw, J, a, qa, qda)
+    return Kinematics(R, p, tw, J, a, qa, qda, ja, qdda)
 
 
 @jax.jit

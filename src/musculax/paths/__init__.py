@@ -5,6 +5,16 @@ record, the world positions of every muscle's path points and their
 Jacobians, then the muscle lengths ``L(q)``, ``J_Lq`` and the mass points
 ``x_k``, ``J_kq``, ``J̇_kq q̇`` of all muscles at once (padded arrays, no loop
 over muscles).
+
+Special path points (OpenSim's): a *moving* point's body-frame location is a
+function of coordinates (:class:`~musculax.model.MovingPathPoint`), which adds
+``R ∂l/∂q`` to its Jacobian and ``R (2 ω × l̇ + l̈)`` to ``J̇ q̇``; a
+*conditional* point (:class:`~musculax.model.ConditionalPathPoint`) is part
+of the path only while its coordinate lies in its range. Inactive points are
+moved behind the active ones at run time (stable argsort), so they are
+padding for every consumer; ``PointSet.mask`` is the run-time mask. A point
+switching on or off makes the length, ``J_Lq`` and, for inertial muscles,
+the mass points and the mass matrix discontinuous, as in OpenSim.
 """
 
 from __future__ import annotations
@@ -15,11 +25,15 @@ import jax
 import jax.numpy as jnp
 
 from .. import spatial
+from ..joints.functions import evaluate_univariate
 from ..kinematics import Kinematics, _batch, forward_kinematics
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
 
 MASS_POINT_METHODS = ("analytic", "autodiff")
+
+
+CONDITIONAL_TOLERANCE = 1e-5  # rad or m: OpenSim's ConditionalPathPoint::isActive slack on both bounds
 
 
 @jax.tree_util.register_dataclass
@@ -28,11 +42,14 @@ class PointSet:
     """World kinematics of a set of points, leading shape (nm, n).
 
     ``x`` (…,3) positions; ``jac`` (…,3,nq) with ``ẋ = jac q̇``; ``bias`` (…,3) ``= J̇ q̇``.
+    ``mask`` (nm, n) bool, for path points only: the points that are part of the
+    path now (active ones first, see :func:`path_points`); ``None`` otherwise.
     """
 
     x: jax.Array
     jac: jax.Array
     bias: jax.Array
+    mask: jax.Array | None = None
 
 
 def body_points(kin: Kinematics, body, local) -> PointSet:
@@ -47,22 +64,111 @@ def body_points(kin: Kinematics, body, local) -> PointSet:
     return PointSet(x, jac, bias)
 
 
+def _moving_locations(model, kin: Kinematics):
+    """Body-frame locations of all path points and their derivatives (moving points, METHOD §5.2 ext.).
+
+    A moving point's location is ``l = l₀ + R_F f(c)``, ``f_a`` a function of
+    the coordinate ``c_a = clamp(q_all[i_a], lo_a, hi_a)`` (OpenSim clamps to the
+    coordinate's range: outside it the point stands still). Returns ``l`` (nm,P,3) m,
+    ``∂l/∂q`` (nm,P,3,nq), ``l̇`` (nm,P,3) and ``l̈`` at ``q̈ = 0`` (nm,P,3).
+    Fixed points have ``R_F = 0``: ``l = l₀`` and all derivatives vanish.
+    """
+    nm, P = model.path_body.shape
+    i = model.path_move_coord
+    qa = kin.q_all[i]
+    inside = (qa >= model.path_move_lower) & (qa <= model.path_move_upper)
+    c = jnp.clip(qa, model.path_move_lower, model.path_move_upper)
+    cd = jnp.where(inside, kin.qd_all[i], 0.0)
+    cdd = jnp.where(inside, kin.qdd_all[i], 0.0)
+    f, df, fd, fdd = (v.reshape(nm, P, 3) for v in
+                      evaluate_univariate(model.path_move_fn, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
+    dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (nm,P,3,nq)
+    Rf = model.path_move_R
+    loc = model.path_location + spatial.matvec(Rf, f)
+    return loc, Rf @ dfdq, spatial.matvec(Rf, fd), spatial.matvec(Rf, fdd)
+
+
+def path_activity(model, kin: Kinematics):
+    """Which path points are part of the path now, (nm, P) bool, in the model's point order.
+
+    The static padding mask AND, for conditional points,
+    ``lower − 1e-5 ≤ q_all[c] ≤ upper + 1e-5`` (OpenSim's rule).
+    """
+    if "conditional" not in model.path_flags:
+        return model.path_mask
+    v = kin.q_all[model.path_cond_coord]
+    tol = CONDITIONAL_TOLERANCE
+    return model.path_mask & (v >= model.path_cond_lower - tol) & (v <= model.path_cond_upper + tol)
+
+
+def path_activity_at(model, q):
+    """:func:`path_activity` at ``q`` (nq,)."""
+    return path_activity(model, forward_kinematics(model, q))
+
+
+def _path_kinematics(model, kin: Kinematics):
+    """Path points (PointSet with run-time ``mask``) and their world velocities (nm, P, 3).
+
+    Moving points add ``R ∂l/∂q`` to the Jacobian, ``R l̇`` to the velocity and
+    ``R (2 ω × l̇ + l̈)`` to ``J̇ q̇`` (``ω`` body angular velocity; from
+    ``ẍ = d²/dt² (p + R l)`` with ``Ṙ = R[ω]``).
+
+    Conditional points: inactive points are moved behind the active ones by a
+    stable argsort of the activity, so every consumer (lengths, Type II chain,
+    closed form) sees "valid points first" exactly as for padding, and an
+    inactive point *is* padding. The permutation is integer data: it carries
+    no derivative, so J and J̇ q̇ are those of the current active polyline.
+    Switching a point on or off makes the path, its Jacobian and (inertial
+    muscles) the mass points and mass matrix jump, as in OpenSim.
+    """
+    b = model.path_body
+    R, tw = kin.R[b], kin.twist[b]
+    if "moving" in model.path_flags:
+        loc, dloc, locd, locdd = _moving_locations(model, kin)
+        pts = body_points(kin, b, loc)
+        w = tw[..., :3]
+        pts = PointSet(pts.x, pts.jac + R @ dloc,
+                       pts.bias + spatial.matvec(R, 2.0 * jnp.cross(w, locd) + locdd))
+        xd = spatial.point_velocity(R, loc, tw) + spatial.matvec(R, locd)
+    else:
+        pts = body_points(kin, b, model.path_location)
+        xd = spatial.point_velocity(R, model.path_location, tw)
+    active = path_activity(model, kin)
+    if "conditional" not in model.path_flags:
+        return PointSet(pts.x, pts.jac, pts.bias, active), xd
+    order = jnp.argsort(~active, axis=1, stable=True)  # active first, original order kept
+
+    def take(a):
+        return jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
+
+    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active)), take(xd)
+
+
 def path_points(model, kin: Kinematics) -> PointSet:
-    """All path points of all muscles, (nm, P). Padded points repeat body 0 at the origin."""
-    return body_points(kin, model.path_body, model.path_location)
+    """All path points of all muscles, (nm, P), with the run-time mask ``mask``.
+
+    The points that are part of the path now come first, in path order
+    (inactive conditional points are moved behind them, next to the padding;
+    without conditional points this is the model's order). Padded points
+    repeat body 0 at the origin.
+    """
+    return _path_kinematics(model, kin)[0]
 
 
 def path_point_velocities(model, kin: Kinematics):
-    """World velocities ``R Γ(x) φ`` of all path points, (nm, P, 3) m/s."""
-    b = model.path_body
-    return spatial.point_velocity(kin.R[b], model.path_location, kin.twist[b])
+    """World velocities of all path points, (nm, P, 3) m/s, in :func:`path_points` order."""
+    return _path_kinematics(model, kin)[1]
 
 
-def _segments(model, x):
+def _mask(model, pts: PointSet):
+    return model.path_mask if pts.mask is None else pts.mask
+
+
+def _segments(mask, x):
     """Segment vectors (nm, P-1, 3), lengths (nm, P-1), masked to 0 past the insertion."""
     d = x[:, 1:] - x[:, :-1]
     l2 = jnp.sum(d * d, -1)
-    valid = model.path_mask[:, 1:]
+    valid = mask[:, 1:]
     # safe norm: padded segments, and segments that collapse at run time, have zero
     # length and must not produce NaN gradients (a collapsed segment gets J = 0, finite)
     pos = valid & (l2 > 0)
@@ -71,18 +177,20 @@ def _segments(model, x):
 
 
 def lengths_from_points(model, pts: PointSet):
-    """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq), ``L̇ = J_Lq q̇``."""
-    d, l, valid = _segments(model, pts.x)
+    """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq), ``L̇ = J_Lq q̇``, over the active points."""
+    d, l, valid = _segments(_mask(model, pts), pts.x)
     u = jnp.where(valid[..., None], d / jnp.where(valid, l, 1.0)[..., None], 0.0)
     dj = pts.jac[:, 1:] - pts.jac[:, :-1]
     return jnp.sum(l, -1), jnp.einsum("msi,msiq->mq", u, dj)
 
 
 def muscle_lengths_and_segments(model, q):
-    """``(L (nm,), segment lengths (nm, P-1))`` at ``q`` (positions only)."""
+    """``(L (nm,), segment lengths (nm, P-1))`` at ``q`` (positions only).
+
+    Segment ``k`` joins the ``k``-th and ``k+1``-th *active* points (see :func:`path_points`)."""
     kin = forward_kinematics(model, q)
     pts = path_points(model, kin)
-    _, l, _ = _segments(model, pts.x)
+    _, l, _ = _segments(pts.mask, pts.x)
     return jnp.sum(l, -1), l
 
 
@@ -118,23 +226,25 @@ def mass_points(model, kin: Kinematics, method: str | None = None) -> PointSet:
     §5.2); default ``model.mass_point_method``. Both give the same numbers to
     rounding; docs/BENCHMARKS.md says which is faster.
     """
-    pts = path_points(model, kin)
+    pts, xd = _path_kinematics(model, kin)
     if model.path_mask.shape[1] == 2:
         return straight_mass_points(model.mp_alpha, pts)
     method = method or model.mass_point_method
     if method not in MASS_POINT_METHODS:
         raise ValueError(f"unknown mass-point method {method!r}; known: {', '.join(MASS_POINT_METHODS)}")
     fn = viapoint_mass_points if method == "analytic" else autodiff_mass_points
-    return fn(model.path_mask, model.mp_alpha, pts, path_point_velocities(model, kin))
+    # the chain runs over the active points (inactive conditional points act as padding)
+    return fn(pts.mask, model.mp_alpha, pts, xd)
 
 
 def mass_point_x(model, kin: Kinematics):
     """Mass-point positions (nm, K, 3) m from a kinematics record, by the closed form (METHOD §5.1–§5.2)."""
-    x = path_points(model, kin).x
+    pts = path_points(model, kin)
+    x = pts.x
     if model.path_mask.shape[1] == 2:
         a = model.mp_alpha[..., None]
         return (1 - a) * x[:, None, 0] + a * x[:, None, 1]
-    return closed_form_points(model.path_mask, model.mp_alpha, x)
+    return closed_form_points(pts.mask, model.mp_alpha, x)
 
 
 @jax.jit

@@ -12,8 +12,11 @@ cumulative arc-length fraction of the current polyline, so ``s`` is computed
 from the path points at run time; its velocity ``ṡ = J_sx ẋ`` and rate come
 from the supplement's tridiagonal system (eqs. 6–10).
 
-Shapes: nm muscles, P path points per muscle padded with ``path_mask`` (valid
-points first: origin, path points, insertion), K mass points, nq coordinates.
+Shapes: nm muscles, P path points per muscle padded with a mask (valid
+points first: origin, path points, insertion; callers pass the run-time mask
+of :func:`musculax.paths.path_points`, where inactive conditional points have
+been moved behind the active ones and so are padding), K mass points, nq
+coordinates.
 Internally all quantities are padded to P (segments to P−1, interior rows of
 the tridiagonal system to P−2); padded rows are the identity with zero right
 side, so they give ``ṡ = 0`` and never a NaN.

@@ -1,0 +1,346 @@
+"""Learned wrapping networks for Type III muscles (issue 5 items 3 and 6, METHOD §5.3, supplement §2–§3).
+
+A network ``N(x_o, x_i, r) → (K, 3)`` maps origin and insertion (surface
+coordinates, m) and the surface size ``r`` (m) to the K mass points of the
+wrapped path, also in surface coordinates (m).
+
+Architecture (ours). A plain MLP of ``layers`` affine maps (``layers − 1``
+hidden ``tanh`` layers of ``width`` units, then a linear output). ``tanh`` is
+smooth, so ``∂N/∂x`` is smooth and ``d/dt(∂N/∂x)`` is non-zero and exact; a
+ReLU network has piecewise-constant Jacobians and zero curvature (METHOD §5.3).
+The MLP predicts a **residual on the straight line**
+``x_k = (1 − α_k) x_o + α_k x_i + Δ_k``: straight (non-wrapping) paths are
+``Δ = 0``, the end points are exact at first order, and the MLP only has to
+learn the bulge around the surface.
+
+Scale and shift invariance (``invariant=True``, the default). Wrapped paths
+scale exactly with size, ``N(λx_o, λx_i, λr) = λ N(x_o, x_i, r)`` for λ > 0,
+and over a cylinder they also translate exactly along its axis,
+``N(x_o + c e_z, x_i + c e_z, r) = N(x_o, x_i, r) + c e_z``. The network
+therefore sees canonical inputs:
+
+* cylinder: ``c = (z_o + z_i)/2`` is removed from both z (sphere: ``c = 0``);
+* ``λ = sqrt(|x_o − c e_z|² + |x_i − c e_z|² + r²)`` (smooth, > 0 for r > 0);
+* features ``(x_o − c e_z)/λ, (x_i − c e_z)/λ, r/λ, 1 + ¼ log(r/λ)`` and the
+  end points measured in radii and squashed into the unit ball,
+  ``u/sqrt(1 + |u|²)`` with ``u = (x − c e_z)/r`` (14 numbers, all bounded and
+  all scale-free; the squashed ones resolve the wrap decision, which happens
+  at the scale of ``r``, even when ``r/λ`` ≪ 1);
+* the residual is predicted in radii, ``Δ_k = r · MLP_k`` (a wrapped path
+  never strays more than ~2r from the straight line, so the targets are O(1)
+  for every radius; with the squashed features and a loss in radii this cut the
+  wrapped-path error ~3× in a 4000-step cylinder trial, 0.030 → 0.011 m);
+* output ``x_k = λ x̃_k + c e_z`` with ``x̃_k`` the canonical straight line plus ``Δ_k/λ``.
+
+So a surface of any size is handled exactly like a scaled copy inside the
+training box: the radius failure of supplement Fig. 3a cannot happen, and an
+out-of-box origin or insertion is fine whenever some scaled/shifted copy of
+the configuration lies inside the box (see :func:`check_range`).
+``invariant=False`` gives a plain network on the raw inputs (same residual in
+radii), as in the paper, kept for the
+comparison in docs/EXPERIMENTS.md.
+
+Width 64 (default). The map has 6 effective inputs (7 for the sphere) and 30
+outputs; 64 units × 6 layers is ≈ 23 k parameters (≈ 190 kB as float64, well
+under the 1 MB shipping limit), trainable to the accuracy reported in
+docs/EXPERIMENTS.md in minutes on 2 CPU cores, while one evaluation with its
+Jacobian and ``J̇`` (the runtime's per-muscle, per-step cost, which grows
+with width²) stays a handful of 64×64 matrix products.
+
+Everything is pure JAX: a :class:`WrapNet` is a pytree (parameters are
+children, the :class:`NetConfig` is static), so ``jit``/``vmap``/``grad``
+work through it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import zipfile
+from importlib import resources
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .geometry import midpoint_fractions
+
+SURFACES = ("cylinder", "sphere")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+    """Static description of a wrapping network and of the box it was trained on.
+
+    Boxes are (lo, hi) per axis, in m, the same for x, y and z (as in data.py's defaults).
+    """
+
+    surface: str = "cylinder"
+    K: int = 10
+    layers: int = 6              # number of affine maps (layers − 1 hidden tanh layers)
+    width: int = 64
+    invariant: bool = True
+    radius_range: tuple = (0.01, 0.2)
+    origin_box: tuple = (-1.0, 1.0)
+    insertion_box: tuple = (-1.0, 1.0)
+    threshold: float = 0.01
+
+    def __post_init__(self):
+        if self.surface not in SURFACES:
+            raise ValueError(f"surface must be one of {SURFACES}, got {self.surface!r}")
+        if self.layers < 2:
+            raise ValueError("a network needs at least 2 layers (one hidden)")
+
+    @property
+    def n_in(self) -> int:
+        return 14 if self.invariant else 7
+
+
+@jax.tree_util.register_pytree_node_class
+class WrapNet:
+    """Parameters ``params`` (tuple of ``(W (n_in, n_out), b (n_out,))``) and a static :class:`NetConfig`."""
+
+    def __init__(self, params, config: NetConfig):
+        self.params = tuple((W, b) for W, b in params)
+        self.config = config
+
+    def tree_flatten(self):
+        return (self.params,), self.config
+
+    @classmethod
+    def tree_unflatten(cls, config, children):
+        return cls(children[0], config)
+
+    def __call__(self, origin, insertion, radius):
+        return apply(self, origin, insertion, radius)
+
+
+def init(config: NetConfig, key) -> WrapNet:
+    """Glorot-uniform weights, zero biases; the output layer is scaled by 0.1 so the net starts near the straight line."""
+    sizes = [config.n_in] + [config.width] * (config.layers - 1) + [3 * config.K]
+    keys = jax.random.split(key, len(sizes) - 1)
+    params = []
+    for n, (k, a, b) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
+        lim = np.sqrt(6.0 / (a + b)) * (0.1 if n == len(sizes) - 2 else 1.0)
+        params.append((jax.random.uniform(k, (a, b), jnp.float64, -lim, lim), jnp.zeros((b,), jnp.float64)))
+    return WrapNet(params, config)
+
+
+def _mlp(params, h):
+    for W, b in params[:-1]:
+        h = jnp.tanh(h @ W + b)
+    W, b = params[-1]
+    return h @ W + b
+
+
+def _canonical(config: NetConfig, o, i, r):
+    """Features (n_in,), scale λ (), axial shift c () — see the module docstring."""
+    if not config.invariant:
+        lo, hi = config.radius_range
+        feats = jnp.concatenate([o, i, jnp.atleast_1d((2.0 * r - lo - hi) / (hi - lo))])
+        return feats, jnp.ones(()), jnp.zeros(())
+    c = 0.5 * (o[2] + i[2]) if config.surface == "cylinder" else jnp.zeros(())
+    shift = jnp.stack([0.0, 0.0, c])
+    o_c, i_c = o - shift, i - shift
+    lam = jnp.sqrt(jnp.sum(o_c * o_c) + jnp.sum(i_c * i_c) + r * r)
+    rt = r / lam
+    # end points in radii, squashed to the unit ball: resolves the wrap decision at any r/λ
+    u_o, u_i = o_c / r, i_c / r
+    sq = lambda u: u / jnp.sqrt(1.0 + jnp.sum(u * u))  # noqa: E731
+    feats = jnp.concatenate([o_c / lam, i_c / lam, jnp.stack([rt, 1.0 + 0.25 * jnp.log(rt)]), sq(u_o), sq(u_i)])
+    return feats, lam, c
+
+
+def apply(net: WrapNet, origin, insertion, radius):
+    """Mass points (K, 3), m, in surface coordinates, for one configuration.
+
+    Args:
+      origin, insertion: (3,) surface coordinates, m.
+      radius: () surface size (cylinder / sphere radius), m; must be > 0.
+    Use ``jax.vmap`` for batches.
+    """
+    cfg = net.config
+    o = jnp.asarray(origin, jnp.float64)
+    i = jnp.asarray(insertion, jnp.float64)
+    r = jnp.asarray(radius, jnp.float64)
+    feats, lam, c = _canonical(cfg, o, i, r)
+    alpha = midpoint_fractions(cfg.K)[:, None]
+    o_t, i_t = feats[:3], feats[3:6]        # canonical end points (raw ones when not invariant)
+    straight = (1.0 - alpha) * o_t + alpha * i_t
+    # the wrapped path deviates from the straight line by at most ~2r: predict the residual in radii
+    scale = r / lam if cfg.invariant else r
+    x_t = straight + scale * _mlp(net.params, feats).reshape(cfg.K, 3)
+    return lam * x_t + jnp.stack([0.0, 0.0, c])
+
+
+class NetDerivatives(NamedTuple):
+    """Network output and its exact derivatives for one configuration (all in surface coordinates).
+
+    ``x``: (K, 3) mass points, m. ``dx_do``, ``dx_di``: (K, 3, 3) ``∂N_k/∂x_o``, ``∂N_k/∂x_i``
+    (dimensionless). ``xdot``: (K, 3) ``ˢẋ_k = ∂N/∂x_o ẋ_o + ∂N/∂x_i ẋ_i``, m/s.
+    ``dx_do_dot``, ``dx_di_dot``: (K, 3, 3) ``d/dt(∂N_k/∂x_o)``, ``d/dt(∂N_k/∂x_i)`` along the
+    given rates, 1/s (the network-curvature term of METHOD §5.3 point 2).
+    """
+
+    x: jax.Array
+    dx_do: jax.Array
+    dx_di: jax.Array
+    xdot: jax.Array
+    dx_do_dot: jax.Array
+    dx_di_dot: jax.Array
+
+
+def derivatives(net: WrapNet, origin, insertion, radius, origin_rate, insertion_rate) -> NetDerivatives:
+    """``N``, ``∂N/∂x_o``, ``∂N/∂x_i``, ``ˢẋ_k`` and ``d/dt(∂N/∂x)`` contracted with the rates, exactly.
+
+    Args:
+      origin, insertion: (3,) surface coordinates, m. radius: () m (constant in time).
+      origin_rate, insertion_rate: (3,) ``ˢẋ_o``, ``ˢẋ_i``, m/s.
+    The Jacobian is ``jax.jacfwd`` of :func:`apply`; its time derivative is the
+    ``jax.jvp`` of that Jacobian along ``(ẋ_o, ẋ_i)``, so both are exact to rounding.
+    """
+    r = jnp.asarray(radius, jnp.float64)
+    x6 = jnp.concatenate([jnp.asarray(origin, jnp.float64), jnp.asarray(insertion, jnp.float64)])
+    v6 = jnp.concatenate([jnp.asarray(origin_rate, jnp.float64), jnp.asarray(insertion_rate, jnp.float64)])
+
+    def f(x):
+        return apply(net, x[:3], x[3:], r)
+
+    def f_and_jac(x):
+        return f(x), jax.jacfwd(f)(x)          # (K, 3), (K, 3, 6)
+
+    (x, J), (xdot, Jdot) = jax.jvp(f_and_jac, (x6,), (v6,))
+    return NetDerivatives(x, J[..., :3], J[..., 3:], xdot, Jdot[..., :3], Jdot[..., 3:])
+
+
+# ------------------------------------------------------------- training box
+class RangeCheck(NamedTuple):
+    """Which inputs leave the training box (batch dims lead; all boolean unless noted).
+
+    ``origin_out``, ``insertion_out``: (..., 3) per coordinate outside the raw box.
+    ``radius_out``: (...) radius outside ``radius_range``.
+    ``outside``: (...) any of the above (the raw box of supplement §3).
+    ``covered``: (...) the network is still valid by exact symmetry: an invariant
+    network sees a scaled (and, for a cylinder, axially shifted) copy that lies
+    in the box. Always False for a non-invariant network.
+    ``mask``: (...) ``outside & ~covered`` — the inputs the runtime must warn about.
+    ``ratio``: (...) ``r / m``, with ``m`` the largest |coordinate| after the shift
+    (the only quantity that matters for an invariant network), dimensionless.
+    """
+
+    origin_out: jax.Array
+    insertion_out: jax.Array
+    radius_out: jax.Array
+    outside: jax.Array
+    covered: jax.Array
+    mask: jax.Array
+    ratio: jax.Array
+
+
+def check_range(config: NetConfig, origin, insertion, radius) -> RangeCheck:
+    """Detect inputs outside the network's training box (supplement §3); jit/vmap-friendly.
+
+    Args:
+      origin, insertion: (..., 3) surface coordinates, m. radius: (...) m.
+
+    Coverage of an invariant network: with the boxes symmetric, ``[−b, b]³`` and
+    radius ``[r_lo, r_hi]``, a copy ``s (x − c e_z)`` lies in the box for some
+    ``s > 0`` iff ``r_lo/b ≤ r/m`` (take ``s = min(b/m, r_hi/r)``), ``m`` the
+    largest |coordinate| of the shifted points (the shift ``c = (z_o + z_i)/2``
+    minimises it). Asymmetric boxes: only the raw test is made.
+    """
+    cfg = config
+    o = jnp.asarray(origin, jnp.float64)
+    i = jnp.asarray(insertion, jnp.float64)
+    r = jnp.asarray(radius, jnp.float64)
+    (olo, ohi), (ilo, ihi), (rlo, rhi) = cfg.origin_box, cfg.insertion_box, cfg.radius_range
+    o_out = (o < olo) | (o > ohi)
+    i_out = (i < ilo) | (i > ihi)
+    r_out = (r < rlo) | (r > rhi)
+    outside = jnp.any(o_out, -1) | jnp.any(i_out, -1) | r_out
+    c = 0.5 * (o[..., 2] + i[..., 2]) if cfg.surface == "cylinder" else jnp.zeros_like(r)
+    shift = jnp.stack([jnp.zeros_like(c), jnp.zeros_like(c), c], -1)
+    m = jnp.maximum(jnp.max(jnp.abs(o - shift), -1), jnp.max(jnp.abs(i - shift), -1))
+    ratio = r / jnp.maximum(m, 1e-300)
+    symmetric = (-olo == ohi) and (-ilo == ihi) and (ohi == ihi)
+    if cfg.invariant and symmetric:
+        covered = (ratio >= rlo / ohi) & (r > 0.0)
+    else:
+        covered = jnp.zeros_like(outside)
+    return RangeCheck(o_out, i_out, r_out, outside, covered, outside & ~covered, ratio)
+
+
+def describe_out_of_range(config: NetConfig, origin, insertion, radius) -> str | None:
+    """Host-side message listing the offending values of one configuration, or None when in range.
+
+    Meant for the runtime's once-per-muscle warning.
+    """
+    rc = jax.tree_util.tree_map(np.asarray, check_range(config, origin, insertion, radius))
+    if not bool(rc.mask):
+        return None
+    o, i, r = np.asarray(origin, float), np.asarray(insertion, float), float(radius)
+    parts = []
+    if rc.origin_out.any():
+        parts.append(f"origin {np.array2string(o, precision=4)} outside {config.origin_box}³")
+    if rc.insertion_out.any():
+        parts.append(f"insertion {np.array2string(i, precision=4)} outside {config.insertion_box}³")
+    if rc.radius_out:
+        parts.append(f"radius {r:.4g} outside {config.radius_range}")
+    if config.invariant:
+        parts.append(f"and r/max|x| = {float(rc.ratio):.4g} < {config.radius_range[0] / config.origin_box[1]:.4g}, "
+                     "so no scaled copy lies in the box")
+    return f"{config.surface} wrapping network: " + "; ".join(parts)
+
+
+# ------------------------------------------------------------------ storage
+_FIXED_DATE = (1980, 1, 1, 0, 0, 0)   # fixed zip timestamps: the same weights give the same file bytes
+
+
+def save(net: WrapNet, path, meta: dict | None = None) -> str:
+    """Write ``net`` to an ``.npz`` whose bytes depend only on the weights, config and ``meta``.
+
+    Returns the SHA-256 of the file.
+    """
+    arrays = {"config": np.frombuffer(json.dumps(dataclasses.asdict(net.config), sort_keys=True).encode(), np.uint8),
+              "meta": np.frombuffer(json.dumps(meta or {}, sort_keys=True).encode(), np.uint8)}
+    for n, (W, b) in enumerate(net.params):
+        arrays[f"W{n}"], arrays[f"b{n}"] = np.asarray(W), np.asarray(b)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            a = io.BytesIO()
+            np.lib.format.write_array(a, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            zi = zipfile.ZipInfo(name + ".npy", date_time=_FIXED_DATE)
+            zi.compress_type = zipfile.ZIP_DEFLATED
+            zf.writestr(zi, a.getvalue())
+    data = buf.getvalue()
+    with open(path, "wb") as fh:
+        fh.write(data)
+    return hashlib.sha256(data).hexdigest()
+
+
+def load(path) -> tuple[WrapNet, dict]:
+    """Read a network written by :func:`save`; returns ``(net, meta)``."""
+    with np.load(path, allow_pickle=False) as z:
+        cfg = json.loads(bytes(z["config"]).decode())
+        meta = json.loads(bytes(z["meta"]).decode())
+        n = sum(1 for k in z.files if k.startswith("W"))
+        params = [(jnp.asarray(z[f"W{k}"]), jnp.asarray(z[f"b{k}"])) for k in range(n)]
+    cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}
+    return WrapNet(params, NetConfig(**cfg)), meta
+
+
+def pretrained_path(surface: str):
+    """Path of the shipped weights for ``surface`` ("cylinder" or "sphere")."""
+    if surface not in SURFACES:
+        raise ValueError(f"no pretrained network for {surface!r}; have {SURFACES}")
+    return resources.files("musculax.wrapping") / "weights" / f"{surface}.npz"
+
+
+def load_pretrained(surface: str) -> WrapNet:
+    """The shipped network for ``surface`` (see docs/EXPERIMENTS.md, "Wrapping networks")."""
+    with resources.as_file(pretrained_path(surface)) as p:
+        return load(p)[0]
