@@ -215,9 +215,10 @@ def main(argv=None):
 
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     cases = [
-        ("arm, massless muscles", mx.models.arm(inertial=False, mass_points=1)),
-        ("arm, K=10", mx.models.arm(mass_points=10)),
-        ("arm, K=50", mx.models.arm(mass_points=50)),
+        ("arm (straight), massless muscles", mx.models.arm(inertial=False, mass_points=1, path_points=False)),
+        ("arm (straight), K=10", mx.models.arm(mass_points=10, path_points=False)),
+        ("arm (straight), K=50", mx.models.arm(mass_points=50, path_points=False)),
+        ("arm (biceps via path points), K=10", mx.models.arm(mass_points=10)),
         ("synthetic chain, 100 muscles, K=10", synthetic_model(100, 10)),
     ]
     rows = []

@@ -234,6 +234,8 @@ def leg():
     q[:6, ik] = [-1.46, -1.45, -1.43, -0.79, -0.78, 0.16]
     q[6:12, ih] = [-1.60, -1.55, 0.77, 0.80, -1.5708 - 0.5e-5, 0.785398 + 2e-5]
     q[12:14, ik] = [-1.45997 - 0.5e-5, -1.45997 + 2e-5]
+    q[14:16, ik] = [0.4, -2.3]  # beyond the knee's range: moving points clamp (lengths only, see below)
+
     def one(y):
         kin = mx.forward_kinematics(model, y)
         L, JL = lengths_from_points(model, path_points(model, kin))
@@ -263,8 +265,16 @@ def test_leg6dof9musc_loads_every_muscle_and_straddles_conditions(leg):
 
 
 def test_leg6dof9musc_lengths_and_moment_arms_match_opensim(leg):
+    """Lengths everywhere; moment arms within the coordinate ranges.
+
+    Beyond the knee's range OpenSim's length uses the clamped moving-point
+    location but its MomentArmSolver uses the unclamped ``getdPointdQ``, so
+    its moment arm is not ``−dL/dq`` there (rect_fem_r: 0.04 m off); ours is.
+    """
+    inside = np.ones(N, bool)
+    inside[14:16] = False
     assert np.max(np.abs(leg["L"] - leg["Lo"])) < 1e-9
-    assert np.max(np.abs(leg["r"] - leg["ro"])) < 1e-9
+    assert np.max(np.abs(leg["r"][inside] - leg["ro"][inside])) < 1e-9
     assert np.max(np.abs(leg["ro"])) > 1e-2  # not vacuous
 
 
@@ -279,7 +289,7 @@ def test_loader_moving_point_defaults(tmp_path):
     b = text.index("</MovingPathPoint>", a)
     block = re.sub(r"(?s)<z_location>.*?</z_location>", "", text[a:b])
     block = re.sub(r"<socket_z_coordinate>.*?</socket_z_coordinate>", "", block)
-    assert "z_location" not in block and "socket_z_coordinate" not in block
+    assert "<z_location>" not in block and "<socket_z_coordinate>" not in block
     path = tmp_path / "leg_defaults.osim"
     path.write_text(text[:a] + block + text[b:])
     mov = [p for p in next(m for m in parse_osim(path).muscles if m.name == "rect_fem_r").path

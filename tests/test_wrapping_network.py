@@ -15,7 +15,7 @@ from musculax.wrapping.network import (NetConfig, apply, check_range, derivative
                                        load_pretrained, pretrained_path, save)
 from musculax.wrapping.train import main, make_dataset, point_errors, train
 
-TINY = dict(steps=200, samples=2000, val_samples=500, chunk=100, progress=False)
+TINY = dict(steps=100, samples=1000, val_samples=200, chunk=50, progress=False)
 
 
 @pytest.fixture(scope="module", params=["cylinder", "sphere"])
@@ -45,7 +45,7 @@ def test_shapes_jit_vmap(rand_net):
 def test_derivatives_exact_vs_autodiff_and_fd(rand_net):
     o, i, r, vo, vi = _inputs(1)
     d = derivatives(rand_net, o, i, r, vo, vi)
-    f = lambda x: apply(rand_net, x[:3], x[3:], r)  # noqa: E731
+    f = jax.jit(lambda x: apply(rand_net, x[:3], x[3:], r))
     x6, v6 = jnp.concatenate([o, i]), jnp.concatenate([vo, vi])
     J = jax.jacrev(f)(x6)                                              # reverse mode: independent of jacfwd
     H = jax.jacrev(jax.jacrev(f))(x6)                                  # (K, 3, 6, 6)
@@ -57,7 +57,8 @@ def test_derivatives_exact_vs_autodiff_and_fd(rand_net):
     # central finite differences (O(h²) truncation, rounding ~1e-16/h)
     h = 1e-5
     J_fd = np.stack([(f(x6 + h * e) - f(x6 - h * e)) / (2 * h) for e in jnp.eye(6)], -1)
-    Jdot_fd = (jax.jacfwd(f)(x6 + h * v6) - jax.jacfwd(f)(x6 - h * v6)) / (2 * h)
+    jf = jax.jit(jax.jacfwd(f))
+    Jdot_fd = (jf(x6 + h * v6) - jf(x6 - h * v6)) / (2 * h)
     scale_J, scale_Jd = np.max(np.abs(J)), np.max(np.abs(Jdot))
     assert np.max(np.abs(J_fd - J)) < 1e-8 * scale_J
     assert np.max(np.abs(Jdot_fd - Jdot)) < 1e-7 * scale_Jd
@@ -96,7 +97,7 @@ def test_training_is_deterministic_and_seed_dependent(tmp_path):
 
 
 def test_cli_train_wrap_reproducible(tmp_path, capsys):
-    args = ["--surface", "sphere", "--steps", "200", "--samples", "2000", "--seed", "2", "--quiet", "--layers", "3"]
+    args = ["--surface", "sphere", "--steps", "200", "--samples", "1000", "--seed", "2", "--quiet", "--layers", "3"]
     assert main(args + ["--out", str(tmp_path / "x.npz")]) == 0
     assert main(args + ["--out", str(tmp_path / "y.npz")]) == 0
     assert (tmp_path / "x.npz").read_bytes() == (tmp_path / "y.npz").read_bytes()

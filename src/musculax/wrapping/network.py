@@ -21,27 +21,35 @@ therefore sees canonical inputs:
 
 * cylinder: ``c = (z_o + z_i)/2`` is removed from both z (sphere: ``c = 0``);
 * ``λ = sqrt(|x_o − c e_z|² + |x_i − c e_z|² + r²)`` (smooth, > 0 for r > 0);
-* features ``(x_o − c e_z)/λ, (x_i − c e_z)/λ, r/λ, 1 + ¼ log(r/λ)`` and the
-  end points measured in radii and squashed into the unit ball,
-  ``u/sqrt(1 + |u|²)`` with ``u = (x − c e_z)/r`` (14 numbers, all bounded and
-  all scale-free; the squashed ones resolve the wrap decision, which happens
-  at the scale of ``r``, even when ``r/λ`` ≪ 1);
-* the residual is predicted in radii, ``Δ_k = r · MLP_k`` (a wrapped path
+* features (19 numbers, all bounded and scale-free): ``(x_o − c e_z)/λ``,
+  ``(x_i − c e_z)/λ``, ``r/λ``, ``1 + ¼ log(r/λ)``; the end points in radii
+  squashed into the unit ball, ``u/sqrt(1 + |u|²)`` with ``u = (x − c e_z)/r``;
+  and five wrap-decision quantities (:func:`_wrap_features`): the distance of
+  the line o–i from the axis / centre in radii, where along the segment it
+  comes closest, ``r/ρ`` at each end (the tangent angles' cosines) and a
+  product of the first two. The
+  wrap happens at the scale of ``r``, which is ≪ λ for a thin surface far
+  from the end points; handing the network these quantities, rather than
+  making it divide small differences by ``r`` itself, is what makes it
+  accurate there (a 4000-step cylinder trial: mean wrapped error 0.011 m
+  without the five, 0.0041 m with them; 2.6 mm at r = 0.02);
+* the residual is predicted in radii, ``Δ_k = r · MLP_k``: a wrapped path
   never strays more than ~2r from the straight line, so the targets are O(1)
-  for every radius; with the squashed features and a loss in radii this cut the
-  wrapped-path error ~3× in a 4000-step cylinder trial, 0.030 → 0.011 m);
+  for every radius (the loss is also in radii; with the squashed end points
+  this cut the same trial's error from 0.030 to 0.011 m);
 * output ``x_k = λ x̃_k + c e_z`` with ``x̃_k`` the canonical straight line plus ``Δ_k/λ``.
 
 So a surface of any size is handled exactly like a scaled copy inside the
 training box: the radius failure of supplement Fig. 3a cannot happen, and an
 out-of-box origin or insertion is fine whenever some scaled/shifted copy of
 the configuration lies inside the box (see :func:`check_range`).
-``invariant=False`` gives a plain network on the raw inputs (same residual in
-radii), as in the paper, kept for the
-comparison in docs/EXPERIMENTS.md.
+``invariant=False`` gives a plain network on the raw inputs ``(x_o, x_i, r)``
+as in the paper (plus the same five wrap features and residual in radii, so
+that only the invariance differs), kept for the comparison in
+docs/EXPERIMENTS.md.
 
 Width 64 (default). The map has 6 effective inputs (7 for the sphere) and 30
-outputs; 64 units × 6 layers is ≈ 23 k parameters (≈ 190 kB as float64, well
+outputs; 64 units × 6 layers is ≈ 20 k parameters (≈ 160 kB as float64, well
 under the 1 MB shipping limit), trainable to the accuracy reported in
 docs/EXPERIMENTS.md in minutes on 2 CPU cores, while one evaluation with its
 Jacobian and ``J̇`` (the runtime's per-muscle, per-step cost, which grows
@@ -96,7 +104,7 @@ class NetConfig:
 
     @property
     def n_in(self) -> int:
-        return 14 if self.invariant else 7
+        return 19 if self.invariant else 12
 
 
 @jax.tree_util.register_pytree_node_class
@@ -140,7 +148,8 @@ def _canonical(config: NetConfig, o, i, r):
     """Features (n_in,), scale λ (), axial shift c () — see the module docstring."""
     if not config.invariant:
         lo, hi = config.radius_range
-        feats = jnp.concatenate([o, i, jnp.atleast_1d((2.0 * r - lo - hi) / (hi - lo))])
+        feats = jnp.concatenate([o, i, jnp.atleast_1d((2.0 * r - lo - hi) / (hi - lo)),
+                                 _wrap_features(config.surface, o, i, r)])
         return feats, jnp.ones(()), jnp.zeros(())
     c = 0.5 * (o[2] + i[2]) if config.surface == "cylinder" else jnp.zeros(())
     shift = jnp.stack([0.0, 0.0, c])
@@ -150,8 +159,36 @@ def _canonical(config: NetConfig, o, i, r):
     # end points in radii, squashed to the unit ball: resolves the wrap decision at any r/λ
     u_o, u_i = o_c / r, i_c / r
     sq = lambda u: u / jnp.sqrt(1.0 + jnp.sum(u * u))  # noqa: E731
-    feats = jnp.concatenate([o_c / lam, i_c / lam, jnp.stack([rt, 1.0 + 0.25 * jnp.log(rt)]), sq(u_o), sq(u_i)])
+    feats = jnp.concatenate([o_c / lam, i_c / lam, jnp.stack([rt, 1.0 + 0.25 * jnp.log(rt)]), sq(u_o), sq(u_i),
+                             _wrap_features(config.surface, o_c, i_c, r)])
     return feats, lam, c
+
+
+def _wrap_features(surface, o, i, r):
+    """Smooth, scale-free quantities that decide the wrap (5 numbers).
+
+    ``w``: distance of the line o–i from the axis (cylinder: signed, in the xy
+    projection; sphere: squared, from the centre) in radii; ``t``: where along
+    the segment the line comes closest (0 at o, 1 at i); ``r/ρ``: the tangent
+    angles' cosines seen from each end; and ``w·t``. ``+ r²`` terms keep them
+    smooth and finite for coincident or axial points (which do not wrap).
+    """
+    sq = lambda v, s: v / jnp.sqrt(1.0 + (v / s) ** 2)  # noqa: E731
+    if surface == "cylinder":
+        a, b = o[:2], i[:2]
+        d = b - a
+        den = jnp.sum(d * d) + r * r
+        w = sq((a[0] * b[1] - a[1] * b[0]) / (r * jnp.sqrt(den)), 3.0)
+        ra, rb = jnp.sum(a * a), jnp.sum(b * b)
+    else:
+        a, b = o, i
+        d = b - a
+        den = jnp.sum(d * d) + r * r
+        w2 = jnp.sum(jnp.cross(a, b) ** 2) / (r * r * den)
+        w = w2 / (1.0 + w2 / 9.0)
+        ra, rb = jnp.sum(a * a), jnp.sum(b * b)
+    t = sq(2.0 * (-jnp.sum(a * d) / den) - 1.0, 3.0)
+    return jnp.stack([w, t, r / jnp.sqrt(ra + r * r), r / jnp.sqrt(rb + r * r), w * t])
 
 
 def apply(net: WrapNet, origin, insertion, radius):
