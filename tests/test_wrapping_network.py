@@ -47,12 +47,11 @@ def test_derivatives_exact_vs_autodiff_and_fd(rand_net):
     d = derivatives(rand_net, o, i, r, vo, vi)
     f = jax.jit(lambda x: apply(rand_net, x[:3], x[3:], r))
     x6, v6 = jnp.concatenate([o, i]), jnp.concatenate([vo, vi])
-    J = jax.jacrev(f)(x6)                                              # reverse mode: independent of jacfwd
-    H = jax.jacrev(jax.jacrev(f))(x6)                                  # (K, 3, 6, 6)
+    # references in reverse mode, independent of derivatives()' jvp-of-jacfwd
+    J, Jdot = jax.jit(lambda x, v: jax.jvp(jax.jacrev(f), (x,), (v,)))(x6, v6)
     np.testing.assert_allclose(d.x, f(x6), rtol=0, atol=1e-14)
     np.testing.assert_allclose(np.concatenate([d.dx_do, d.dx_di], -1), J, rtol=0, atol=1e-12)
     np.testing.assert_allclose(d.xdot, J @ v6, rtol=0, atol=1e-12)
-    Jdot = np.einsum("kaij,j->kai", H, v6)
     np.testing.assert_allclose(np.concatenate([d.dx_do_dot, d.dx_di_dot], -1), Jdot, rtol=0, atol=1e-11)
     # central finite differences (O(h²) truncation, rounding ~1e-16/h)
     h = 1e-5
@@ -138,7 +137,7 @@ def test_out_of_range_detection():
 
 # Accuracy promised in docs/EXPERIMENTS.md ("Wrapping networks"), with margin: mean mass-point error
 # on fresh samples (seed not used in training), in radii, wrapped and straight paths separately.
-SHIPPED_BOUNDS = {"cylinder": (0.05, 0.01), "sphere": (0.05, 0.01)}
+SHIPPED_BOUNDS = {"cylinder": (0.012, 0.002), "sphere": (0.013, 0.002)}  # measured 0.0078 / 0.0010, 0.0088 / 0.0008
 
 
 @pytest.mark.parametrize("surface", ["cylinder", "sphere"])

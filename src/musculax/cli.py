@@ -1,4 +1,4 @@
-"""Command-line entry point: ``musculax demo`` and ``musculax id``."""
+"""Command-line entry point: ``musculax demo``, ``musculax id`` and ``musculax train-wrap``."""
 
 from __future__ import annotations
 
@@ -64,8 +64,14 @@ def run_id(model_path, motion_path, out_path, mass_kwargs=None, lowpass=None, ch
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["train-wrap"]:  # its own parser (musculax.wrapping.train) owns the options
+        from .wrapping.train import main as train_main
+
+        return train_main(argv[1:]) or 0
     p = argparse.ArgumentParser(prog="musculax", description="Differentiable simulation of inertial musculotendons")
     sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("train-wrap", help="train a wrapping-surface network (musculax train-wrap --help)", add_help=False)
     d = sub.add_parser("demo", help="simulate the example arm with inertial and massless muscles; write a figure")
     d.add_argument("-o", "--out", default="musculax-demo", help="output folder (default ./musculax-demo/)")
     d.add_argument("--duration", type=float, default=2.0, help="simulated time, s (default 2)")
