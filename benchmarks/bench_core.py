@@ -46,31 +46,19 @@ from musculax.kinematics import forward_kinematics
 SECTION = "## Core engine (issue 2)"
 
 NOTES = """\
-Findings (commit 8af5de0 plus other sessions' uncommitted work in the shared tree, Type I code path unchanged; the CPU was shared with other jobs, load average 5-8 on 2 cores,
-so absolute times are inflated and noisy, ratios within one run are the useful part):
+Notes (read ratios within one run; absolute times on a shared 2-core CPU are noisy):
 
-* **Per-step cost grows with muscles × mass points.** `dynamics_terms` forms every mass point's Jacobian
-  (nm, K, 3, nq) and contracts `Σ m_k J_kᵀ J_k` per point, so muscle cost is O(nm·K·nq²): the arm with
-  K = 50 costs 2.3-2.7× the massless arm, and 100 muscles × K = 10 on a 7-DOF chain costs ~20×.
-  In a separate check (`dynamics_terms` in a `fori_loop`, 100 muscles, 7 DOF) the current code took
-  ~390 µs (K = 10) and ~2270 µs (K = 50) per evaluation.
-* **Proposed fix (exact for Type I):** since `J_k = (1−α_k) J_o + α_k J_i`, the mass-point sums collapse to
-  per-muscle coefficients `c00 = Σ m_k(1−α_k)²`, `c01 = Σ m_k α_k(1−α_k)`, `c11 = Σ m_k α_k²`,
-  `w0 = Σ m_k(1−α_k)`, `w1 = Σ m_k α_k`: `ΔM = c00 J_oᵀJ_o + c01 (J_oᵀJ_i + J_iᵀJ_o) + c11 J_iᵀJ_i`,
-  `Δf = J_oᵀ(w0 g − c00 b_o − c01 b_i) + J_iᵀ(w1 g − c01 b_o − c11 b_i)`. Cost O(nm·nq²), independent of K;
-  the same check gave ~216 µs (K = 10) and ~126 µs (K = 50), agreeing with the current assembly to 1e-15.
-  Type II paths (mass points change segment) cannot use it; there a single GEMM `AᵀA` with
-  `A = √m_k J_k` reshaped to (nm·K·3, nq) was ~1.4× faster than the einsum at K = 50 (no gain at K = 10).
-* **Compile time grows linearly with tree depth** (the level sweep is a Python loop unrolled at trace time,
-  ~200 HLO instructions per level): a 32-body chain takes ~30 s, a 32-body binary tree (depth 6) ~10 s.
-  A 3-body arm already needs 2.5-4 s for `forward_dynamics` (≈0.6 s function tables, ≈0.6 s `joint_local`,
-  the rest the level sweep and dynamics). Proposed fix: sweep the levels with `jax.lax.scan` over a static
-  padded (n_levels, max_width) table of body indices (padding writes into a scratch row nb), making the
-  trace independent of depth; and keep the parent indices of each level as static numpy arrays instead of
-  gathering through the traced `model.parent`. About half of compile time is LLVM backend optimisation
-  (`XLA_FLAGS=--xla_backend_optimization_level=0` halved it).
-* `ModelBuilder.build()` jit-compiles `muscle_lengths_and_segments` for its zero-length-path check
-  (~1.3-1.7 s per arm build); a NumPy forward-kinematics pass would make building free of compilation.
+* Type I muscles: the mass-point sums collapse exactly into five per-muscle moments of the mass
+  distribution (`c00 = Σ m_k(1−α_k)²`, `c01 = Σ m_k α_k(1−α_k)`, `c11 = Σ m_k α_k²`, `w0`, `w1`;
+  `dynamics._muscle_mass_terms`), so the per-step cost of straight muscles does not depend on K.
+  Before that change (commit 8af5de0, same script) K = 50 cost 2.3–2.7× the massless arm and
+  100 muscles × K = 10 on the 7-DOF chain ~21×.
+* Path-point (Type II) muscles still evaluate every mass point (they change segment); their
+  contribution is one GEMM `(m J)ᵀ J`.
+* The tree is swept with a `lax.scan` over a padded table of depth levels, so compile time no
+  longer grows with depth (before: +200 HLO instructions per level, a 32-body chain took ~30 s).
+* Compile time is dominated by XLA's CPU backend: about half goes to LLVM optimisation
+  (`XLA_FLAGS=--xla_backend_optimization_level=0` halves it at some cost in step time).
 """
 
 
