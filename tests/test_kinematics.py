@@ -30,8 +30,7 @@ def test_twist_and_rate_match_autodiff(kind):
 def test_mixed_tree_columns_match_autodiff():
     # every kind in one 8-body tree (weld included); each Jacobian column is the twist of a unit speed
     model = random_model(seed=3, n_bodies=8, n_muscles=0)
-    kin = _check_against_autodiff(model, n=20, seed=2)
-    q = kin.q_all[0][: 0]  # noqa: F841  (shape check below)
+    _check_against_autodiff(model, n=20, seed=2)
     qs, _ = random_states(model, 3, seed=7)
     eye = jnp.eye(model.nq)
     for q in qs:
