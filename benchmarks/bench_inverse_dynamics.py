@@ -29,6 +29,7 @@ import opensim as osim
 
 import musculax as mx
 from musculax.kinematics import coordinates_all
+from musculax.validation import coordinate_mobility_map
 
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
 N = 1000
@@ -72,12 +73,7 @@ def bench_model(name, repeats):
     cs = om.getCoordinateSet()
     nu = s.getNU()
     allc = list(model.all_coordinate_names)
-    P = np.zeros((nu, len(allc)))
-    for j, c in enumerate(allc):
-        for k in range(cs.getSize()):
-            cs.get(k).setSpeedValue(s, 0.0)
-        cs.get(c).setSpeedValue(s, 1.0)
-        P[int(np.argmax(np.abs([s.getU().get(i) for i in range(nu)]))), j] = 1.0
+    P = coordinate_mobility_map(om, s, allc)  # coordinate -> mobility
     qa, Ja, qda, qdda = map(np.asarray, jax.jit(jax.vmap(lambda a, b: coordinates_all(model, a, b)))(Q, QD))
     udots = [osim.Vector([float(v) for v in P @ (Ja[n] @ qdd[n] + qdda[n])]) for n in range(N)]
     solver = osim.InverseDynamicsSolver(om)

@@ -28,6 +28,7 @@ import opensim as osim  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap  # noqa: E402
 
 import musculax as mx  # noqa: E402
+from musculax.validation import run_inverse_dynamics_tool  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
@@ -85,17 +86,7 @@ def _all(model, q):
 
 
 def opensim_id(model_path, mot, d):
-    tool = osim.InverseDynamicsTool()
-    tool.setModelFileName(str(model_path))
-    tool.setCoordinatesFileName(str(mot))
-    tool.setLowpassCutoffFrequency(LOWPASS)
-    ex = osim.ArrayStr()
-    ex.append("Muscles")
-    tool.setExcludedForces(ex)
-    tool.setResultsDir(str(d))
-    tool.setOutputGenForceFileName("opensim_id.sto")
-    tool.run()
-    return mx.io.read_storage(Path(d) / "opensim_id.sto")
+    return run_inverse_dynamics_tool(model_path, mot, d, "opensim_id.sto", LOWPASS)
 
 
 def run_model(name, d):

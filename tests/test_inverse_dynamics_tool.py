@@ -29,6 +29,7 @@ import musculax as mx
 from musculax.cli import main
 from musculax.dynamics.motion import butter3_filtfilt, pad_reflect, process_coordinates
 from musculax.kinematics import coordinates_all
+from musculax.validation import coordinate_mobility_map, run_inverse_dynamics_tool
 
 MODELS = Path(__file__).parents[2] / "shared" / "models"
 N_FRAMES = 240
@@ -63,17 +64,7 @@ def write_opensim_motion(path, model, times, q, in_degrees):
 
 
 def opensim_id(model_path, motion, out_dir, name, lowpass):
-    tool = osim.InverseDynamicsTool()
-    tool.setModelFileName(str(model_path))
-    tool.setCoordinatesFileName(str(motion))
-    tool.setLowpassCutoffFrequency(lowpass)
-    excluded = osim.ArrayStr()
-    excluded.append("Muscles")
-    tool.setExcludedForces(excluded)
-    tool.setResultsDir(str(out_dir))
-    tool.setOutputGenForceFileName(name)
-    assert tool.run()
-    return mx.io.read_storage(out_dir / name)
+    return run_inverse_dynamics_tool(model_path, motion, out_dir, name, lowpass)
 
 
 def reduce_opensim(model, st, rows, q):
@@ -185,12 +176,7 @@ def test_solver_at_same_kinematics_to_1e8(case):
     cs = om.getCoordinateSet()
     nu = s.getNU()
     allc = list(model.all_coordinate_names)
-    P = np.zeros((nu, len(allc)))  # coordinate -> mobility
-    for j, c in enumerate(allc):
-        for k in range(cs.getSize()):
-            cs.get(k).setSpeedValue(s, 0.0)
-        cs.get(c).setSpeedValue(s, 1.0)
-        P[int(np.argmax(np.abs([s.getU().get(i) for i in range(nu)]))), j] = 1.0
+    P = coordinate_mobility_map(om, s, allc)  # coordinate -> mobility
     qa, Ja, qda, qdda = map(np.asarray, jax.vmap(lambda a, b: coordinates_all(model, a, b))(q, qd))
     solver = osim.InverseDynamicsSolver(om)
     for n in range(0, len(t), 7):

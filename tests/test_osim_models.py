@@ -23,6 +23,7 @@ import pytest
 import musculax as mx
 from musculax.io.osim import parse_osim
 from musculax.kinematics import coordinates_all
+from musculax.validation import coordinate_mobility_map
 
 MODELS = Path(__file__).parents[2] / "shared" / "models"
 NAMES = ["arm26", "leg6dof9musc", "Tug_of_War", "double_pendulum"]
@@ -51,15 +52,8 @@ def case(request):
     cs = om.getCoordinateSet()
     nu = s.getNU()
     allc = list(model.all_coordinate_names)
-    # coordinate -> mobility, by setting one speed at a time (OPENSIM-ORACLE.md)
-    P = np.zeros((nu, len(allc)))
-    for j, c in enumerate(allc):
-        for k in range(cs.getSize()):
-            cs.get(k).setSpeedValue(s, 0.0)
-        cs.get(c).setSpeedValue(s, 1.0)
-        u = np.array([s.getU().get(i) for i in range(nu)])
-        assert np.count_nonzero(u) == 1
-        P[int(np.argmax(np.abs(u))), j] = 1.0
+    # coordinate -> mobility, by setting one speed at a time (OPENSIM-ORACLE.md); exactly one each
+    P = coordinate_mobility_map(om, s, allc)
 
     rng = np.random.default_rng(sum(map(ord, name)))
     lo = np.maximum(np.asarray(model.q_lower), -np.pi)
