@@ -144,13 +144,19 @@ def simm_spline_coefficients(x, y):
     return b, c, d
 
 
-def _simm_spline_pieces(x, y):
+def _knots(x, y, kind):
+    """Validated knot arrays (n,) of a spline; ``kind`` names it in the error."""
     x = np.asarray(x, float)
     y = np.asarray(y, float)
     if x.ndim != 1 or x.shape != y.shape or x.size < 2:
-        raise ValueError("SimmSpline needs two equal-length 1-D knot arrays with at least 2 knots")
+        raise ValueError(f"{kind} needs two equal-length 1-D knot arrays with at least 2 knots")
     if np.any(np.diff(x) <= 0):
-        raise ValueError("SimmSpline knots must be strictly increasing")
+        raise ValueError(f"{kind} knots must be strictly increasing")
+    return x, y
+
+
+def _simm_spline_pieces(x, y):
+    x, y = _knots(x, y, "SimmSpline")
     b, c, d = simm_spline_coefficients(x, y)
     if x.size == 2:
         return PiecewisePolynomial([], [x[0]], [[y[0], b[0]]])
@@ -181,12 +187,7 @@ class Product:
 
 # ------------------------------------------------------------ compilation
 def _natural_spline_pieces(x, y):
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    if x.ndim != 1 or x.shape != y.shape or x.size < 2:
-        raise ValueError("spline needs two equal-length 1-D knot arrays with at least 2 knots")
-    if np.any(np.diff(x) <= 0):
-        raise ValueError("spline knots must be strictly increasing")
+    x, y = _knots(x, y, "spline")
     if x.size == 2:
         s = (y[1] - y[0]) / (x[1] - x[0])
         return PiecewisePolynomial([], [x[0]], [[y[0], s]])
