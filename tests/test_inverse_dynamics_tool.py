@@ -245,12 +245,15 @@ def test_bad_motions_are_refused(case, tmp_path, capsys):
 def test_muscle_mass_options_through_cli(case, tmp_path):
     base = case["ours"]["lp6"]
     out = {}
-    for opt in ("0", "0.8", "physiological"):
+    # arm26's inertial wrapped muscles (exact mode) compile for ~1 min per run: its fraction option
+    # is left to the leg (the same code path)
+    opts = ("0", "physiological") if case["name"] == "arm26" else ("0", "0.8", "physiological")
+    for opt in opts:
         p = tmp_path / f"{opt}.sto"
         assert main(["id", str(case["path"]), str(case["motion"]), "-o", str(p), "-q", "--lowpass", "6",
                      "--muscle-mass", opt]) == 0
         out[opt] = mx.io.read_storage(p).data
     assert np.array_equal(out["0"], base.data)  # fraction 0 is the massless model, exactly
-    for opt in ("0.8", "physiological"):
+    for opt in opts[1:]:
         rel = np.max(np.abs(out[opt][:, 1:] - base.data[:, 1:])) / np.max(np.abs(base.data[:, 1:]))
         assert rel > 1e-3, opt

@@ -171,7 +171,7 @@ def test_one_warning_lists_what_is_not_applied():
     with pytest.warns(mx.io.OsimWarning) as rec:
         model = mx.load_osim(MODELS / "arm26.osim")
     assert len(rec) == 1
-    assert re.search("wrapping not yet applied.*TRIlonghh.*WrapEllipsoid", str(rec[0].message))
+    assert re.search("wrapping not yet applied.*TRIlong: 3 wraps", str(rec[0].message))  # one wrap per muscle
     assert "not applied" in model.summary()
     # conditional and moving path points are applied: every leg6dof9musc muscle loads, nothing to warn about
     with warnings.catch_warnings():

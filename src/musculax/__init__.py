@@ -21,7 +21,9 @@ from .model import (  # noqa: E402
     ModelBuilder,
     MovingPathPoint,
     Muscle,
+    MuscleWrap,
     PathPoint,
+    WrapSurface,
     build_model,
 )
 from .joints import TransformAxis  # noqa: E402
@@ -42,6 +44,7 @@ from .paths import (  # noqa: E402
     moment_arms,
     muscle_lengths,
 )
+from .paths.wrapped import WrapRangeWarning, reset_wrap_warnings, set_wrap_mode  # noqa: E402
 from .dynamics import (  # noqa: E402
     bias_force,
     forward_dynamics,
@@ -63,9 +66,10 @@ __version__ = "0.1.0"
 __all__ = [
     "Body", "ConditionalPathPoint", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "MovingPathPoint", "Multiplier", "Muscle",
-    "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
+    "MuscleWrap", "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
     "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
     "forward_kinematics", "inverse_dynamics", "inverse_dynamics_motion", "io", "kinetic_energy", "length_jacobian", "load_osim",
     "mass_matrix", "mass_point_positions", "models", "moment_arms", "muscle_generalized_forces",
-    "muscle_lengths", "potential_energy", "simulate", "total_energy",
+    "muscle_lengths", "potential_energy", "reset_wrap_warnings", "set_wrap_mode", "simulate", "total_energy",
+    "WrapRangeWarning", "WrapSurface",
 ]

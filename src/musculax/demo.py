@@ -1,4 +1,11 @@
-"""The main job: passive swing of the example arm with inertial vs massless muscles."""
+"""The main job: passive swing of the example arm with inertial vs massless muscles.
+
+The demo's arm has the wrapping triceps (``models.arm(triceps=True)``, learned
+wrap mode) and a passive elbow spring that keeps the swinging elbow inside
+its anatomical range (an unlimited hinge hyperextends) and takes it back and
+forth through the triceps' wrap onset (≈ 92° flexion). ``triceps=False``
+gives the earlier demo (five muscles, no spring, released at (1.2, 0.4) rad).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +21,16 @@ import numpy as np
 from . import models
 from .dynamics import kinetic_energy, total_energy
 from .integrators import State, simulate
+from .kinematics import body_transforms
+from .models.arm import TRICEPS
+from .paths import mass_point_positions, moment_arms, muscle_lengths
+
+#: the demo's passive elbow spring: (stiffness N·m/rad, rest angle rad); a stand-in for the passive
+#: tissue and joint limits of a real elbow (ours: stiff enough to hold the swing inside 0–149°)
+ELBOW_SPRING = (10.0, 1.75)
+#: release state of the triceps demo (shoulder, elbow) rad: elbow at the spring's rest angle, from rest
+Q0_TRICEPS = (1.2, 1.75)
+Q0_PLAIN = (1.2, 0.4)
 
 
 def _save_figure(fig, path: Path):
@@ -29,22 +46,110 @@ def _save_figure(fig, path: Path):
             os.remove(tmp)
 
 
-def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=(1.2, 0.4), integrator="rk4", quiet=False):
+def _per_frame(fn, *xs, chunk=64):
+    """``fn`` (one frame's arrays → pytree) over the leading axis of ``xs``, in compiled chunks of ``chunk``.
+
+    One ``vmap`` over thousands of frames of a wrapped (learned or exact) model compiles for minutes
+    (XLA's compile time grows with the batch here); ``lax.map`` over fixed-size chunks compiles once, small.
+    """
+    n = xs[0].shape[0]
+    m = -(-n // chunk) * chunk
+
+    def pad(x):
+        x = jnp.asarray(x)
+        return jnp.concatenate([x, jnp.repeat(x[-1:], m - n, 0)]).reshape(m // chunk, chunk, *x.shape[1:])
+
+    out = jax.jit(lambda *c: jax.lax.map(lambda cc: jax.vmap(fn)(*cc), c))(*(pad(x) for x in xs))
+    return jax.tree_util.tree_map(lambda y: np.asarray(y).reshape(m, *y.shape[2:])[:n], out)
+
+
+def _arm(inertial, triceps, wrap=True):
+    if not triceps:
+        return models.arm(inertial=inertial)
+    return models.arm(inertial=inertial, triceps=True, wrap_mode="learned", triceps_wrap=wrap,
+                      elbow_spring=ELBOW_SPRING)
+
+
+def _triceps_record(model, q):
+    """Wrapping-triceps numbers along a trajectory ``q`` (n, nq): length, straight-line length, moment arm, mass points."""
+    i = model.muscle_names.index(TRICEPS["name"])
+    straight = _arm(False, True, wrap=False)  # the same muscle without its cylinder (Type I, cheap)
+    e = model.coordinate_names.index("elbow_flex")
+    L, L0, r = _per_frame(lambda qq: (muscle_lengths(model, qq)[i], muscle_lengths(straight, qq)[i],
+                                      moment_arms(model, qq)[i, e]), q)
+    return dict(L=L, L_straight=L0, wrapped=L - L0 > 1e-7, moment_arm=r, index=i,
+                mass=float(np.sum(np.asarray(model.mp_mass)[i])))
+
+
+def _sagittal_panel(ax, model, q, tri, frames):
+    """Elbow close-up (x anterior, y up) at a few frames: bones, triceps mass points, the wrapping cylinder."""
+    import matplotlib.pyplot as plt
+
+    qf = jnp.asarray(q[frames])
+    R, p = (np.asarray(a) for a in body_transforms(model, qf))
+    xk = np.asarray(mass_point_positions(model, qf))[:, tri["index"]]
+    hum, fore = model.body_names.index("humerus"), model.body_names.index("forearm")
+    wb = int(np.asarray(model.wrap_body)[tri["index"]])
+    c_loc = np.asarray(model.wrap_frame)[tri["index"], 0]
+    radius = float(np.asarray(model.wrap_dims)[tri["index"], 0])
+    o_loc, i_loc = (np.asarray(TRICEPS[k][1]) for k in ("origin", "insertion"))
+    colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(frames)))
+    for f, col, Rf, pf, xf in zip(frames, colors, R, p, xk):
+        # drawn in the humerus frame (x anterior, y along the humerus): the elbow and its cylinder stay put
+        H = lambda x, Rf=Rf, pf=pf: (np.asarray(x) - pf[hum]) @ Rf[hum]  # noqa: E731  (world → humerus)
+        elbow = H(pf[fore])
+        shoulder, hand = H(pf[hum]), H(pf[fore] + Rf[fore] @ np.array([0.0, -0.35, 0.0]))
+        c = H(pf[wb] + Rf[wb] @ c_loc)
+        o, ins = H(pf[hum] + Rf[hum] @ o_loc), H(pf[fore] + Rf[fore] @ i_loc)
+        xf = H(xf)
+        ax.plot([shoulder[0], elbow[0], hand[0]], [shoulder[1], elbow[1], hand[1]], "-", color="0.75", lw=6, zorder=1)
+        ax.add_patch(plt.Circle((c[0], c[1]), radius, fill=False, ec="k", lw=1.0, zorder=2))
+        ax.plot([o[0], ins[0]], [o[1], ins[1]], ":", color=col, lw=1.0, zorder=2)
+        state = "wrapped" if tri["wrapped"][f] else "straight"
+        ax.plot(xf[:, 0], xf[:, 1], "o-", color=col, ms=3.5, lw=1.2, zorder=3,
+                label=f"t = {f * tri['dt']:.2f} s, elbow {np.degrees(q[f, 1]):.0f}°, {state}")
+    ctr, half = c, 0.05
+    ax.set_xlim(ctr[0] - half, ctr[0] + half)
+    ax.set_ylim(ctr[1] - 1.2 * half, ctr[1] + 2.2 * half)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x anterior, humerus frame (m)")
+    ax.set_ylabel("y along the humerus (m)")
+    ax.set_title("triceps_medial at the elbow: mass points (dots), straight line (dotted),\nTRI cylinder (circle, r = "
+                 f"{radius * 100:.1f} cm); bones grey; humerus frame", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+
+
+def _pick_frames(wrapped, n_frames=4):
+    """A few frames, spread in time, that include wrapped and straight states where both occur."""
+    n = len(wrapped)
+    frames = list(np.linspace(0, n - 1, n_frames, dtype=int))
+    for want in (True, False):
+        if want in wrapped and not any(wrapped[f] == want for f in frames):
+            idx = np.flatnonzero(wrapped == want)
+            frames[-1 if want else 0] = int(idx[len(idx) // 2])
+    return sorted(set(frames))
+
+
+def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator="rk4", quiet=False, triceps=True):
     """Simulate the arm twice (muscle mass in the muscles / lumped in the segments).
 
-    Both models have the same total mass. Returns a dict of summary numbers and
+    Both models have the same total mass. ``triceps``: the arm has the wrapping
+    triceps (learned wrap mode) and the elbow spring :data:`ELBOW_SPRING`
+    (default; released at :data:`Q0_TRICEPS`), else the five-muscle arm without
+    spring (released at :data:`Q0_PLAIN`). Returns a dict of summary numbers and
     writes ``arm_swing.png`` into ``out_dir``.
     """
     t_start = time.perf_counter()
-    inertial = models.arm(inertial=True)
-    massless = models.arm(inertial=False)
+    if q0 is None:
+        q0 = Q0_TRICEPS if triceps else Q0_PLAIN
+    inertial = _arm(True, triceps)
+    massless = _arm(False, triceps)
     n = int(round(duration / dt))
     s0 = State(jnp.asarray(q0, float), jnp.zeros(2))
     runs = {}
     for label, m in (("inertial muscles", inertial), ("massless muscles", massless)):
         tr = simulate(m, s0, None, dt=dt, n_steps=n, integrator=integrator)
-        E = jax.vmap(lambda q, qd, m=m: total_energy(m, q, qd))(tr.q, tr.qd)
-        KE = jax.vmap(lambda q, qd, m=m: kinetic_energy(m, q, qd))(tr.q, tr.qd)
+        E, KE = _per_frame(lambda q, qd, m=m: (total_energy(m, q, qd), kinetic_energy(m, q, qd)), tr.q, tr.qd)
         runs[label] = dict(t=np.asarray(tr.t), q=np.asarray(tr.q), E=np.asarray(E), KE=np.asarray(KE))
     a, b = runs["inertial muscles"], runs["massless muscles"]
     dq = np.abs(a["q"] - b["q"])
@@ -55,20 +160,50 @@ def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=(1.2, 0.4), inte
         peak_angle_difference_deg={c: float(np.degrees(dq[:, i].max())) for i, c in enumerate(inertial.coordinate_names)},
         relative_energy_drift=drift,
         wall_time_s=None,
+        elbow_spring=ELBOW_SPRING if triceps else None,
+        q0=tuple(float(v) for v in q0),
     )
+    tri = None
+    if triceps:
+        stride = max(1, int(round(5e-3 / dt)))  # the triceps record every ≈ 5 ms of the inertial run
+        tri = _triceps_record(inertial, jnp.asarray(a["q"][::stride]))
+        tri["dt"] = dt * stride
+        w = tri["wrapped"]
+        summary["triceps"] = dict(
+            name=TRICEPS["name"],
+            mass_kg=tri["mass"],
+            wrapped_fraction=float(np.mean(w)),
+            length_range_m=(float(tri["L"].min()), float(tri["L"].max())),
+            max_wrap_lengthening_m=float(np.max(tri["L"] - tri["L_straight"])),
+            moment_arm_range_m=(float(tri["moment_arm"].min()), float(tri["moment_arm"].max())),
+            elbow_range_deg=(float(np.degrees(a["q"][:, 1].min())), float(np.degrees(a["q"][:, 1].max()))),
+        )
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    if triceps:
+        fig = plt.figure(figsize=(14, 9))
+        gs = fig.add_gridspec(3, 2, width_ratios=(1.35, 1.0))
+        ax = [fig.add_subplot(gs[0, 0])]
+        ax += [fig.add_subplot(gs[k, 0], sharex=ax[0]) for k in (1, 2)]
+        side = fig.add_subplot(gs[:, 1])
+    else:
+        fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
     for label, r, ls in (("inertial muscles", a, "-"), ("massless muscles", b, "--")):
         for i, c in enumerate(inertial.coordinate_names):
             ax[0].plot(r["t"], np.degrees(r["q"][:, i]), ls, label=f"{c} ({label})")
         ax[2].plot(r["t"], (r["E"] - r["E"][0]) / np.max(r["KE"]), ls, label=label)
     for i, c in enumerate(inertial.coordinate_names):
         ax[1].plot(a["t"], np.degrees(a["q"][:, i] - b["q"][:, i]), label=c)
+    if tri is not None:  # shade the frames where the triceps wraps (inertial run)
+        edges = np.diff(np.concatenate([[0], tri["wrapped"].astype(int), [0]]))
+        for k, (s0_, s1_) in enumerate(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))):
+            ax[0].axvspan(a["t"][::stride][s0_], a["t"][::stride][s1_ - 1], color="tab:orange", alpha=0.12, lw=0,
+                          label="triceps wraps (inertial run)" if k == 0 else None)
+        _sagittal_panel(side, inertial, a["q"][::stride], tri, _pick_frames(tri["wrapped"]))
     ax[0].set_ylabel("joint angle (deg)")
     ax[0].legend(fontsize=8)
     ax[1].set_ylabel("inertial − massless (deg)")
@@ -76,7 +211,9 @@ def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=(1.2, 0.4), inte
     ax[2].set_ylabel("energy error / max KE")
     ax[2].set_xlabel("time (s)")
     ax[2].legend(fontsize=8)
-    fig.suptitle(f"Passive arm swing, {summary['muscle_mass_kg']:.2f} kg of {summary['total_mass_kg']:.2f} kg in the muscles ({integrator}, dt={dt:g} s)")
+    spring = f", elbow spring {ELBOW_SPRING[0]:g} N·m/rad" if triceps else ""
+    fig.suptitle(f"Passive arm swing, {summary['muscle_mass_kg']:.2f} kg of {summary['total_mass_kg']:.2f} kg "
+                 f"in the muscles ({integrator}, dt={dt:g} s{spring})")
     fig.tight_layout()
     path = Path(out_dir) / "arm_swing.png"
     _save_figure(fig, path)
@@ -93,6 +230,18 @@ def format_summary(s) -> str:
         "musculax demo: passive swing of the example arm (shoulder + elbow)",
         f"  total mass {s['total_mass_kg']:.3f} kg, of which {s['muscle_mass_kg']:.3f} kg in the muscles (inertial run)",
     ]
+    if s.get("elbow_spring"):
+        k, rest = s["elbow_spring"]
+        lines.append(f"  passive elbow spring {k:g} N·m/rad about {np.degrees(rest):.0f}° (keeps the elbow in its range)")
+    t = s.get("triceps")
+    if t:
+        lo, hi = t["length_range_m"]
+        ra, rb = (v * 100 for v in t["moment_arm_range_m"])
+        lines.append(f"  {t['name']} (wraps over the elbow cylinder, learned mode): {t['mass_kg'] * 1000:.0f} g, "
+                     f"wrapped in {t['wrapped_fraction']:.0%} of the frames (elbow "
+                     f"{t['elbow_range_deg'][0]:.0f}–{t['elbow_range_deg'][1]:.0f}°), length {lo * 100:.1f}–{hi * 100:.1f} cm "
+                     f"(wrap adds up to {t['max_wrap_lengthening_m'] * 1000:.1f} mm), "
+                     f"elbow moment arm {ra:.2f} to {rb:.2f} cm (negative: extensor)")
     for c, v in s["peak_angle_difference_deg"].items():
         lines.append(f"  peak {c} difference, inertial vs massless muscles: {v:.3f} deg")
     for k, v in s["relative_energy_drift"].items():

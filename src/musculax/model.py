@@ -149,6 +149,39 @@ class MovingPathPoint:
 
 
 @dataclasses.dataclass(frozen=True)
+class WrapSurface:
+    """A wrapping surface fixed on ``body`` (METHOD §5.3): ``kind`` "cylinder" (axis =
+    z of its frame, ``radius`` m, OpenSim's finite ``length`` m or ``None`` for
+    infinite), "sphere" (``radius`` m, centred at its frame origin) or "ellipsoid"
+    (semi-axes ``dimensions`` (3,) m along its frame's axes). The frame is
+    ``translation`` (m) and body-fixed X-Y-Z ``rotation`` (rad, OpenSim's
+    ``xyz_body_rotation``) in the body frame; ``quadrant`` is OpenSim's side option
+    ("all", "+x", "-y", …)."""
+
+    kind: str
+    body: str
+    radius: float | None = None
+    translation: Sequence[float] = (0.0, 0.0, 0.0)
+    rotation: Sequence[float] = (0.0, 0.0, 0.0)
+    quadrant: str = "all"
+    length: float | None = None
+    name: str = ""
+    dimensions: Sequence[float] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class MuscleWrap:
+    """A muscle's use of a :class:`WrapSurface` over the path-point range ``range``
+    (OpenSim's PathWrap: 1-based first and last point, a value < 1 means the
+    origin / the insertion). The wrap is applied to one segment between two
+    consecutive active points of the range, chosen as OpenSim does (the first one
+    whose straight line cuts the surface, else the smallest length change)."""
+
+    surface: WrapSurface
+    range: Sequence[int] = (-1, -1)
+
+
+@dataclasses.dataclass(frozen=True)
 class Muscle:
     """A musculotendon.
 
@@ -157,7 +190,9 @@ class Muscle:
     may also be a :class:`ConditionalPathPoint`, and any point a
     :class:`MovingPathPoint`. Straight-line
     (Type I) muscles have two points; with path points (Type II, METHOD
-    §5.2) the material slides through them. ``mass`` (kg, 0 for a
+    §5.2) the material slides through them. ``wraps``: at most one
+    :class:`MuscleWrap` (or a bare :class:`WrapSurface`, meaning the whole path)
+    makes it a Type III muscle (METHOD §5.3, exact mode). ``mass`` (kg, 0 for a
     massless muscle) is spread over ``mass_points`` point masses at material
     fractions ``alphas`` (default midpoint rule ``(k + ½)/K``, METHOD §4) with
     weights ``weights`` (default equal). Hill-model parameters
@@ -177,6 +212,16 @@ class Muscle:
     tendon_slack_length: float = 0.1
     pennation_angle: float = 0.0
     params: Mapping = dataclasses.field(default_factory=dict)
+    wraps: Sequence = ()
+
+
+WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
+WRAP_METHODS = ("geodesic", "opensim")
+#: how a Type III muscle's mass points are computed: the wrapping library itself ("exact", Jacobians
+#: by autodiff) or a learned network (METHOD §5.3, analytic J_base / J_ori / J_ins composition)
+WRAP_MODES = ("exact", "learned")
+#: what the learned mode does with inputs outside a network's training box (supplement §3)
+OUT_OF_RANGE_POLICIES = ("warn", "fallback", "ignore")
 
 
 # ----------------------------------------------------------------- the model
@@ -237,6 +282,17 @@ class Model:
     optimal_fiber_length: jax.Array
     tendon_slack_length: jax.Array
     pennation_angle: jax.Array
+    # wrapping surfaces (Type III, one per wrapped muscle; unwrapped rows are inert padding):
+    # body, the surface frame's origin and its unit-axis tips in body coordinates (4 body-fixed
+    # points, so the surface pose is carried by ordinary point kinematics), size (cylinder:
+    # radius, length (inf: infinite), 0; sphere: radius, 0, 0; ellipsoid: semi-axes), and which
+    # path points (model order) lie in the PathWrap range
+    wrap_body: jax.Array  # (nm,) int
+    wrap_frame: jax.Array  # (nm, 4, 3) m
+    wrap_dims: jax.Array  # (nm, 3) m
+    wrap_range: jax.Array  # (nm, P) bool
+    # learned mode: {surface kind: WrapNet} (pytrees; empty unless some muscle is learned)
+    wrap_nets: dict
     # static structure
     body_names: tuple = _static()
     coordinate_names: tuple = _static()
@@ -250,6 +306,21 @@ class Model:
     path_flags: tuple = _static(default=())
     # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
     mass_point_method: str = _static(default="analytic")
+    # Type III: ((kind, quadrant, mode, muscle indices), …) one group per static surface variant and
+    # mode (WRAP_MODES); the cylinder construction, "geodesic" (true shortest path) or "opensim"
+    # (OpenSim 4.6's); the learned mode's out-of-range policy (OUT_OF_RANGE_POLICIES)
+    wrap_groups: tuple = _static(default=())
+    wrap_method: str = _static(default="geodesic")
+    wrap_out_of_range: str = _static(default="warn")
+    # wrapped muscles built massless: the dynamics skips their (costly) wrapped mass points, so a
+    # mass given to them later by editing ``mp_mass`` is not seen by the mass matrix (rebuild instead)
+    wrap_massless: tuple = _static(default=())
+    # studies only (docs/EXPERIMENTS.md): learned-mode J̇ q̇ terms to leave out, "eq24" (base rate from
+    # a body-fixed point's velocity, supplement eq. 24) and/or "curvature" (the network's d/dt ∂N/∂x)
+    wrap_ablation: tuple = _static(default=())
+    # static cap on an ellipsoid's polyline arc segments (OpenSim's ⌊chord / 1 mm⌋): the chord between
+    # tangent points is at most the largest diameter, so 2·max(semi-axes)/1 mm bounds it exactly
+    wrap_arc_segments: int = _static(default=1)
 
     # ------------------------------------------------------------- sizes
     @property
@@ -357,10 +428,12 @@ class ModelBuilder:
     >>> model = b.build()
     """
 
-    def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model", allow_degenerate_bodies: bool = False):
+    def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model", allow_degenerate_bodies: bool = False,
+                 wrap_method: str = "geodesic"):
         # allow_degenerate_bodies: for loaders of external models only (OpenSim files contain
         # massless welded bodies and point masses with zero inertia); user models stay strict.
         self.allow_degenerate_bodies = allow_degenerate_bodies
+        self.wrap_method = wrap_method
         self.name = name
         self.gravity = gravity
         self.bodies: list[Body] = []
@@ -387,7 +460,7 @@ class ModelBuilder:
 
     def build(self) -> Model:
         return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name,
-                           allow_degenerate_bodies=self.allow_degenerate_bodies)
+                           allow_degenerate_bodies=self.allow_degenerate_bodies, wrap_method=self.wrap_method)
 
 
 def _bodies(bodies, allow_degenerate=False):
@@ -441,8 +514,10 @@ def _joint_axes(j: Joint, coords: list[Coordinate], where):
 
 
 def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model",
-                allow_degenerate_bodies=False) -> Model:
+                allow_degenerate_bodies=False, wrap_method="geodesic") -> Model:
     """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`).
+
+    ``wrap_method``: cylinder construction of wrapped muscles ("geodesic" or "opensim").
 
     ``allow_degenerate_bodies`` accepts zero mass and positive semi-definite
     inertia (model loaders only; the caller must ensure the mass matrix stays
@@ -614,6 +689,14 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     alpha = np.zeros((nm, K))
     mpm = np.zeros((nm, K))
     hill = np.zeros((nm, 4))
+    wbody = np.zeros(nm, np.int32)
+    wframe = np.zeros((nm, 4, 3))
+    wframe[:, 1:] = np.eye(3)
+    wdims = np.ones((nm, 3))
+    wrng = np.zeros((nm, P), bool)
+    wgroups = {}
+    if wrap_method not in WRAP_METHODS:
+        raise ModelError(f"unknown wrap_method {wrap_method!r}; known: {', '.join(WRAP_METHODS)}")
     for mi, m in enumerate(muscles):
         where = f"muscle {m.name!r}"
         if not isinstance(m.name, str) or not m.name or m.name in muscle_names:
@@ -684,6 +767,47 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         if not all(np.isfinite(float(v)) for v in hp):
             raise ModelError(f"{where}: non-finite muscle parameter")
         hill[mi] = hp
+        wraps = list(m.wraps)
+        if len(wraps) > 1:
+            raise ModelError(f"{where}: at most one wrap per muscle is supported, got {len(wraps)}")
+        for w in wraps:
+            if isinstance(w, WrapSurface):
+                w = MuscleWrap(w)
+            ws = w.surface
+            wl = f"{where} wrap {ws.name or ws.kind!r}"
+            if ws.kind not in WRAP_KINDS:
+                raise ModelError(f"{wl}: unknown surface kind {ws.kind!r}; known: {', '.join(WRAP_KINDS)}")
+            if ws.body not in bidx:
+                raise ModelError(f"{wl}: unknown body {ws.body!r}")
+            from .wrapping.geometry import QUADRANTS
+            if ws.quadrant not in QUADRANTS or (ws.kind == "cylinder" and QUADRANTS[ws.quadrant][0] == 2):
+                raise ModelError(f"{wl}: invalid quadrant {ws.quadrant!r} for a {ws.kind}")
+            if ws.kind == "ellipsoid":
+                dims = np.asarray(ws.dimensions if ws.dimensions is not None else (), float).reshape(-1)
+                if dims.shape != (3,) or not np.all(np.isfinite(dims) & (dims > 0)):
+                    raise ModelError(f"{wl}: an ellipsoid needs 3 positive semi-axes, got {ws.dimensions!r}")
+            else:
+                if ws.radius is None or not (np.isfinite(ws.radius) and ws.radius > 0):
+                    raise ModelError(f"{wl}: radius must be positive, got {ws.radius!r}")
+                if ws.kind == "sphere":
+                    dims = np.array([ws.radius, 0.0, 0.0])
+                else:
+                    if ws.length is not None and not ws.length > 0:
+                        raise ModelError(f"{wl}: length must be positive or None, got {ws.length!r}")
+                    dims = np.array([ws.radius, np.inf if ws.length is None else float(ws.length), 0.0])
+            Rw = euler_xyz(_vec(ws.rotation, 3, f"{wl} rotation"))
+            t = _vec(ws.translation, 3, f"{wl} translation")
+            wbody[mi] = bidx[ws.body]
+            wframe[mi] = np.vstack([t, t + Rw.T])  # rows: origin, origin + each axis (columns of Rw)
+            wdims[mi] = dims
+            n = len(m.path)
+            lo, hi = (int(v) for v in w.range)
+            lo, hi = (0 if lo < 1 else lo - 1), (n - 1 if hi < 1 else hi - 1)
+            if not 0 <= lo < hi <= n - 1:
+                raise ModelError(f"{wl}: range {tuple(w.range)} covers no segment of a {n}-point path")
+            wrng[mi, lo:hi + 1] = True
+            wgroups.setdefault((ws.kind, ws.quadrant, "exact"), []).append(mi)
+            flags.add("wrap")
 
     gravity = _vec(gravity, 3, "gravity")
     try:
@@ -728,6 +852,16 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         optimal_fiber_length=jnp.asarray(hill[:, 1]),
         tendon_slack_length=jnp.asarray(hill[:, 2]),
         pennation_angle=jnp.asarray(hill[:, 3]),
+        wrap_body=jnp.asarray(wbody),
+        wrap_frame=jnp.asarray(wframe),
+        wrap_dims=jnp.asarray(wdims),
+        wrap_range=jnp.asarray(wrng),
+        wrap_nets={},
+        wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(wgroups.items())),
+        wrap_arc_segments=int(max([1] + [np.ceil(2.0 * wdims[i].max() / 1e-3) + 1 for (k, _, _), ix in wgroups.items()
+                                        if k == "ellipsoid" for i in ix])),
+        wrap_massless=tuple(int(i) for ix in wgroups.values() for i in ix if not np.any(mpm[i] > 0)),
+        wrap_method=wrap_method,
         body_names=tuple(body_names),
         coordinate_names=tuple(c.name for c in indep),
         all_coordinate_names=tuple(all_names),

@@ -48,7 +48,7 @@ def _muscle_mass_terms(model, kin):
     """``Σ m_k J_kqᵀ J_kq`` and ``Σ m_k J_kqᵀ (g − J̇_kq q̇)`` over all mass points (METHOD §4)."""
     g = model.gravity
     m = model.mp_mass
-    if model.path_mask.shape[1] == 2:
+    if model.path_mask.shape[1] == 2 and "wrap" not in model.path_flags:
         # Type I: J_k = (1−α_k) J_o + α_k J_i, so the sums over k collapse into five
         # per-muscle moments of the mass distribution and cost nothing per mass point
         pts = path_points(model, kin)
@@ -63,7 +63,7 @@ def _muscle_mass_terms(model, kin):
         ro = w0[:, None] * g - c00[:, None] * bo - c01[:, None] * bi
         ri = w1[:, None] * g - c01[:, None] * bo - c11[:, None] * bi
         return dM, jnp.einsum("mji,mj->i", Jo, ro) + jnp.einsum("mji,mj->i", Ji, ri)
-    mp = mass_points(model, kin)
+    mp = mass_points(model, kin, skip_massless=True)  # massless wrapped muscles carry no inertia
     # one GEMM (m J)ᵀ J; no sqrt(m), whose gradient is infinite at zero muscle mass
     A = mp.jac.reshape(-1, model.nq)
     B = (m[..., None, None] * mp.jac).reshape(-1, model.nq)

@@ -40,8 +40,10 @@ What maps to what
   the constant 0 and a missing coordinate socket evaluates the function at 0.
   The points' locations are converted from their (offset) frames to bodies.
 * Wrap objects and PathWraps are parsed (:class:`WrapObject`,
-  ``OsimMuscle.wraps``) and listed as "not yet applied": muscles that wrap are
-  loaded with their straight path-point path.
+  ``OsimMuscle.wraps``). :func:`load_osim` applies a muscle's single active
+  WrapCylinder, WrapSphere or WrapEllipsoid (Type III, METHOD §5.3); muscles
+  with other wrap objects (tori) or several wraps keep their straight
+  path-point path and are listed as not applied.
 
 Everything else is listed in one :class:`OsimWarning`; a force or constraint
 that would change the dynamics (springs, contact, ligaments, enforced
@@ -85,7 +87,7 @@ from ..errors import ModelError
 from ..joints import TransformAxis
 from ..joints import functions as fn
 from ..model import (GROUND, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint, ModelBuilder,
-                     MovingPathPoint, Muscle, PathPoint)
+                     MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
 
 #: muscle density (kg/m³) and specific tension (Pa) of the "physiological" option
 MUSCLE_DENSITY = 1059.7
@@ -878,9 +880,45 @@ def muscle_masses(document: OsimDocument, muscles, muscle_mass=None, fraction=No
     raise ModelError(f"muscle_mass must be None, a dict, or 'physiological', got {type(muscle_mass).__name__}")
 
 
+_WRAP_KINDS = {"WrapCylinder": "cylinder", "WrapSphere": "sphere", "WrapEllipsoid": "ellipsoid"}
+
+
+def _muscle_wraps(d: OsimDocument, muscles):
+    """``({muscle: (MuscleWrap,)}, [reasons for muscles left unwrapped])``, see :func:`load_osim`."""
+    objs = {w.name: w for w in d.wrap_objects}
+    out, skipped = {}, []
+    for m in muscles:
+        used = [(pw, objs.get(pw.wrap_object)) for pw in m.wraps]
+        used = [(pw, w) for pw, w in used if w is None or w.active]
+        if not used:
+            continue
+        bad = [f"{pw.wrap_object} ({'missing' if w is None else w.kind})" for pw, w in used
+               if w is None or w.kind not in _WRAP_KINDS]
+        if bad or len(used) > 1:
+            why = f"unsupported {', '.join(bad)}" if bad else f"{len(used)} wraps (one per muscle supported)"
+            skipped.append(f"{m.name}: {why}")
+            continue
+        pw, w = used[0]
+        kind = _WRAP_KINDS[w.kind]
+        where = f"{d.path}: wrap object {w.name!r} ({w.kind})"
+        try:
+            if kind == "ellipsoid":
+                dims = tuple(float(v) for v in np.atleast_1d(w.properties["dimensions"]))
+                surf = WrapSurface(kind, w.body, None, tuple(w.translation), tuple(w.rotation), w.quadrant,
+                                   name=w.name, dimensions=dims)
+            else:
+                length = w.properties.get("length", 1.0) if kind == "cylinder" else None  # OpenSim's default 1 m
+                surf = WrapSurface(kind, w.body, float(w.properties["radius"]), tuple(w.translation),
+                                   tuple(w.rotation), w.quadrant, None if length is None else float(length), w.name)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ModelError(f"{where}: missing or malformed size ({e})") from None
+        out[m.name] = (MuscleWrap(surf, tuple(pw.range)),)
+    return out, skipped
+
+
 def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float | None = None,
               density: float = MUSCLE_DENSITY, specific_tension: float = SPECIFIC_TENSION,
-              strict: bool = True, warn: bool = True):
+              strict: bool = True, warn: bool = True, wrap_method: str = "opensim"):
     """Load an OpenSim model file as a musculax :class:`~musculax.Model`.
 
     Args:
@@ -893,16 +931,30 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
         density, specific_tension: ρ (kg/m³) and σ (Pa) of ``"physiological"``.
         strict: refuse forces/constraints whose omission changes the dynamics.
         warn: issue the :class:`OsimWarning` listing what was not applied.
+        wrap_method: cylinder construction of wrapped muscles, "opensim" (OpenSim 4.6's,
+            for parity with the file) or "geodesic" (the true shortest path).
+
+    Wrapping (Type III, exact mode; :func:`musculax.set_wrap_mode` switches
+    origin–insertion muscles to the learned mode): a muscle whose PathWrapSet
+    holds exactly one active WrapCylinder, WrapSphere or WrapEllipsoid (inactive
+    wrap objects are skipped, as OpenSim does) gets it as a
+    :class:`~musculax.model.MuscleWrap`; a muscle with any other wrap object, or
+    with several active wraps (OpenSim iterates those to a 0.5 mm tolerance),
+    keeps its straight path-point path and is listed as not applied.
 
     Coordinates are OpenSim's (rad, m); ``model.coordinate_names`` is the
     CoordinateSet order minus coupled (dependent) coordinates, locked ones
     are removed too.
     """
     d = parse_osim(path, strict=strict)
-    not_applied = list(d.not_applied)
+    # wrapping is decided here (parse_osim only lists it): see _muscle_wraps
+    not_applied = [s for s in d.not_applied if not s.startswith("wrapping not yet applied")]
     loadable = list(d.muscles)
+    wraps_of, unwrapped = _muscle_wraps(d, loadable)
+    if unwrapped:
+        not_applied.append("wrapping not yet applied (straight path-point path used): " + "; ".join(unwrapped))
     masses, scale, info = muscle_masses(d, loadable, muscle_mass, fraction, density, specific_tension)
-    b = ModelBuilder(gravity=d.gravity, name=d.name, allow_degenerate_bodies=True)
+    b = ModelBuilder(gravity=d.gravity, name=d.name, allow_degenerate_bodies=True, wrap_method=wrap_method)
     for body in d.bodies:
         s = scale[body.name]
         if s != 1.0:
@@ -917,7 +969,7 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
             m.name, list(m.path), mass=masses[m.name], mass_points=mass_points,
             max_isometric_force=m.max_isometric_force, optimal_fiber_length=m.optimal_fiber_length,
             tendon_slack_length=m.tendon_slack_length, pennation_angle=m.pennation_angle,
-            params=dict(m.params, applies_force=m.applies_force),
+            params=dict(m.params, applies_force=m.applies_force), wraps=wraps_of.get(m.name, ()),
         ))
     b.info = [("source", f"{d.path} (OpenSim {d.version})")] + info
     if not_applied:

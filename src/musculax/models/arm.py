@@ -1,10 +1,23 @@
-"""A two-segment human arm: shoulder and elbow hinges, five musculotendons.
+"""A two-segment human arm: shoulder and elbow hinges, five musculotendons (six with the wrapping triceps).
 
 Four are straight (Type I). The biarticular ``biceps_long`` runs from the
 supraglenoid tubercle (thorax/scapula, ground) over the humeral head and down
 the front of the humerus through two path points on the humerus (Type II,
 METHOD §5.2) to the radial tuberosity on the forearm, so it crosses shoulder
 and elbow and its material slides through the path points.
+
+``arm(triceps=True)`` adds ``triceps_medial`` (Type III, METHOD §5.3): from
+the posterior humeral shaft to the olecranon, wrapping over a cylinder fixed
+on the humerus at the elbow joint centre, its axis the elbow flexion axis
+(Holzbaur's "TRI" cylinder). Its straight line clears the cylinder up to
+about 92° of elbow flexion; beyond, it would cut through the elbow and the
+path wraps round the back of the cylinder (moment arm = the radius, 1.6 cm,
+extensor). Two-point muscle, so the wrap's geometry is set by the olecranon's
+angle about the elbow: the shorter side of the cylinder switches from the
+back to the front where origin, elbow centre and insertion line up (≈ 155°
+of flexion here, beyond the 149° range; the insertion is placed to keep it
+there), and the wrapped arc can span at most ≈ 60° of elbow motion before it.
+The default arm has no wrapped muscle.
 
 Sources of the numbers (published values; the geometry is ours):
 
@@ -20,6 +33,13 @@ Sources of the numbers (published values; the geometry is ours):
 * Muscle mass from physiology (METHOD §4): ``m = ρ · F_max/σ · L_opt`` with
   muscle density ρ = 1059.7 kg/m³ (Mendez & Keys 1960) and specific tension
   σ = 0.61 MPa (Arnold et al. 2010, Ann. Biomed. Eng. 38:269–279).
+* Wrapping triceps (``triceps=True``): the medial head of Holzbaur et al.
+  (2005), TRImed — F_max 624.3 N, optimal fibre length 0.1138 m, tendon slack
+  length 0.0908 m, pennation 9° (the values of their model, as shipped in
+  OpenSim's arm26), and their "TRI" wrapping cylinder on the humerus at the
+  elbow: radius 0.016 m, length 0.05 m. Origin and insertion are ours, placed
+  as TRImed's (posterior humeral shaft below the radial groove; olecranon),
+  without TRImed's path points so that the learned wrap mode applies.
 
 Frames follow OpenSim: x anterior, y up, z to the right; both hinges rotate
 about +z, so positive angles are flexion. Ground is the thorax/scapula with
@@ -30,7 +50,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import Body, Coordinate, Joint, ModelBuilder, Muscle, Frame
+from ..model import Body, Coordinate, Joint, ModelBuilder, Muscle, Frame, WrapSurface
 
 BODY_MASS = 75.0  # kg
 RHO = 1059.7  # kg/m³
@@ -61,6 +81,20 @@ PATH_POINTS = {
 }
 
 
+# the wrapping triceps (``arm(triceps=True)``): Holzbaur 2005, medial head (TRImed) parameters. Origin
+# (ours) on the posterior humeral shaft, 0.15 m above the elbow centre; insertion (ours) on the
+# olecranon, 1.9 cm from the elbow centre (the forearm frame's origin), posterior-proximal in extension
+# (the olecranon tip sits in the olecranon fossa), at 119° from anterior: the wrap begins at ≈ 92°
+# flexion and the side switch (see the module docstring) falls at ≈ 155°, past the 149° range end.
+TRICEPS = dict(name="triceps_medial", origin=("humerus", (-0.010, -0.13, 0.0)),
+               insertion=("forearm", (-0.009, 0.0165, 0.0)), max_isometric_force=624.3,
+               optimal_fiber_length=0.1138, tendon_slack_length=0.0908, pennation_angle=np.radians(9.0))
+# Holzbaur's "TRI" cylinder: radius 0.016 m, length 0.05 m, centred at the elbow joint centre, axis z
+# (the elbow flexion axis); quadrant "all" (the path takes the shorter side, here the posterior one)
+TRICEPS_WRAP = dict(radius=0.016, length=0.05)
+WRAP_MODES = ("learned", "exact")
+
+
 def _segment(mass_frac, length, com_frac, radii):
     m = mass_frac * BODY_MASS
     r_sag, r_tr, r_long = (f * length for f in radii)
@@ -87,7 +121,8 @@ def physiological_mass(f_max, l_opt):
 
 
 def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, muscle_mass_scale: float = 1.0,
-        path_points: bool = True):
+        path_points: bool = True, triceps: bool = False, wrap_mode: str = "learned", triceps_wrap: bool = True,
+        elbow_spring=None):
     """Build the example arm.
 
     ``shoulder``: include the shoulder hinge (else the humerus is welded to the
@@ -98,12 +133,35 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
     inertia is scaled with its mass (COM kept). ``mass_points``: K per muscle.
     ``path_points``: route ``biceps_long`` through its path points
     (:data:`PATH_POINTS`); ``False`` gives the straight Type I line.
+
+    ``triceps``: add the wrapping ``triceps_medial`` (:data:`TRICEPS`, last
+    muscle) over the elbow cylinder (:data:`TRICEPS_WRAP`), with its
+    physiological mass taken out of humerus and forearm like the others'.
+    ``wrap_mode``: how its mass points are computed (:func:`musculax.set_wrap_mode`):
+    "learned" (default; the shipped cylinder network, smooth dynamics, needs
+    ``mass_points`` = 10, the network's K) or "exact" (the wrapping library;
+    the mass points' velocities jump where the wrap begins, so the energy
+    steps there). Learned mode within the elbow's range only: near −25°
+    (hyperextension, outside the 0–149° range) the line origin–insertion
+    points at the cylinder axis beyond the insertion, and the shipped
+    network's ``J̇ q̇`` spikes there (a ≈ 25 J energy jump in a free swing
+    that reached it). ``triceps_wrap=False`` keeps the muscle but drops the
+    cylinder (its straight line, for comparisons). The default arm has no
+    wrapped muscle. ``elbow_spring``: ``(stiffness N·m/rad, rest angle rad)`` of
+    a passive linear elbow spring (``Coordinate`` stiffness; conservative, its
+    energy is in :func:`~musculax.potential_energy`), default none.
     """
+    if wrap_mode not in WRAP_MODES:
+        raise ValueError(f"unknown wrap_mode {wrap_mode!r}; known: {', '.join(WRAP_MODES)}")
     mu, cu, Iu = _segment(*DE_LEVA["upper_arm"])
     mf, cf, If = _forearm_hand()
     seg = {"humerus": [mu, cu, Iu], "forearm": [mf, cf, If]}
     masses = {}
-    for name, (ob, _, ib, _, F, L) in MUSCLES.items():
+    table = {k: (ob, ib, F, L) for k, (ob, _, ib, _, F, L) in MUSCLES.items()}
+    if triceps:
+        t = TRICEPS
+        table[t["name"]] = (t["origin"][0], t["insertion"][0], t["max_isometric_force"], t["optimal_fiber_length"])
+    for name, (ob, ib, F, L) in table.items():
         m = physiological_mass(F, L) * muscle_mass_scale if inertial else 0.0
         masses[name] = m
         if inertial and shoulder is False and ob == "ground":
@@ -111,6 +169,7 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
         movers = [b for b in (ob, ib) if b != "ground"]
         for b in movers:
             seg[b][0] -= m / len(movers)
+    spring = {} if elbow_spring is None else dict(stiffness=float(elbow_spring[0]), rest=float(elbow_spring[1]))
     b = ModelBuilder(gravity=(0.0, -9.81, 0.0), name="arm")
     for name in ("humerus", "forearm"):
         m, c, I = seg[name]
@@ -125,10 +184,24 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
         b.add_joint(Joint("shoulder", "weld", "ground", "humerus"))
     b.add_joint(Joint("elbow", "revolute", "humerus", "forearm",
                       parent_frame=Frame((0.0, -DE_LEVA["upper_arm"][1], 0.0)),
-                      coordinates=[Coordinate("elbow_flex", default=0.0, range=(0.0, 2.6))]))
+                      coordinates=[Coordinate("elbow_flex", default=0.0, range=(0.0, 2.6), **spring)]))
     for name, (ob, o, ib, i, F, L) in MUSCLES.items():
         via = PATH_POINTS.get(name, []) if path_points else []
         b.add_muscle(Muscle(name, [(ob, o), *via, (ib, i)], mass=masses[name], mass_points=mass_points,
                             max_isometric_force=F, optimal_fiber_length=L))
+    if triceps:
+        t = TRICEPS
+        surf = WrapSurface("cylinder", "humerus", radius=TRICEPS_WRAP["radius"], length=TRICEPS_WRAP["length"],
+                           translation=(0.0, -DE_LEVA["upper_arm"][1], 0.0), quadrant="all", name="TRI")
+        b.add_muscle(Muscle(t["name"], [t["origin"], t["insertion"]], mass=masses[t["name"]], mass_points=mass_points,
+                            max_isometric_force=t["max_isometric_force"],
+                            optimal_fiber_length=t["optimal_fiber_length"],
+                            tendon_slack_length=t["tendon_slack_length"], pennation_angle=t["pennation_angle"],
+                            wraps=[surf] if triceps_wrap else []))
+        b.info.append(("source", "wrapping triceps: Holzbaur 2005 TRImed parameters and TRI elbow cylinder"))
     b.info.append(("source", "de Leva 1996 segments (75 kg male); Holzbaur 2005 muscle forces"))
-    return b.build()
+    model = b.build()
+    if triceps and triceps_wrap and wrap_mode == "learned":
+        from ..paths.wrapped import set_wrap_mode  # noqa: PLC0415
+        model = set_wrap_mode(model, "learned")
+    return model

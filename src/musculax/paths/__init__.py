@@ -29,6 +29,7 @@ from ..joints.functions import evaluate_univariate
 from ..kinematics import Kinematics, _batch, forward_kinematics
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
+from .wrapped import wrapped_lengths, wrapped_mass_points, wrapped_positions
 
 MASS_POINT_METHODS = ("analytic", "autodiff")
 
@@ -44,12 +45,16 @@ class PointSet:
     ``x`` (…,3) positions; ``jac`` (…,3,nq) with ``ẋ = jac q̇``; ``bias`` (…,3) ``= J̇ q̇``.
     ``mask`` (nm, n) bool, for path points only: the points that are part of the
     path now (active ones first, see :func:`path_points`); ``None`` otherwise.
+    ``wrap``, for path points of models with wrapped muscles only: ``(surface, in_range)``,
+    the PointSet (nm, 4) of each muscle's surface-frame points (origin, origin + e_x,
+    + e_y, + e_z) and the (nm, n) bool PathWrap range in the same order as ``x``.
     """
 
     x: jax.Array
     jac: jax.Array
     bias: jax.Array
     mask: jax.Array | None = None
+    wrap: tuple | None = None
 
 
 def body_points(kin: Kinematics, body, local) -> PointSet:
@@ -135,13 +140,25 @@ def _path_kinematics(model, kin: Kinematics):
         xd = spatial.point_velocity(R, model.path_location, tw)
     active = path_activity(model, kin)
     if "conditional" not in model.path_flags:
-        return PointSet(pts.x, pts.jac, pts.bias, active), xd
+        return PointSet(pts.x, pts.jac, pts.bias, active, _surface_points(model, kin, None)), xd
     order = jnp.argsort(~active, axis=1, stable=True)  # active first, original order kept
 
     def take(a):
         return jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
 
-    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active)), take(xd)
+    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, take)), take(xd)
+
+
+def _surface_frame_bodies(model):
+    return jnp.broadcast_to(model.wrap_body[:, None], model.wrap_frame.shape[:2])
+
+
+def _surface_points(model, kin: Kinematics, take):
+    """``(surface frame PointSet (nm,4), PathWrap range (nm,P))`` for wrapped models, else ``None``."""
+    if "wrap" not in model.path_flags:
+        return None
+    rng = model.wrap_range if take is None else take(model.wrap_range)
+    return body_points(kin, _surface_frame_bodies(model), model.wrap_frame), rng
 
 
 def path_points(model, kin: Kinematics) -> PointSet:
@@ -181,7 +198,10 @@ def lengths_from_points(model, pts: PointSet):
     d, l, valid = _segments(_mask(model, pts), pts.x)
     u = jnp.where(valid[..., None], d / jnp.where(valid, l, 1.0)[..., None], 0.0)
     dj = pts.jac[:, 1:] - pts.jac[:, :-1]
-    return jnp.sum(l, -1), jnp.einsum("msi,msiq->mq", u, dj)
+    L, JL = jnp.sum(l, -1), jnp.einsum("msi,msiq->mq", u, dj)
+    if "wrap" in model.path_flags:  # Type III rows (METHOD §5.3, exact mode)
+        L, JL = wrapped_lengths(model, pts, L, JL)
+    return L, JL
 
 
 def muscle_lengths_and_segments(model, q):
@@ -191,7 +211,10 @@ def muscle_lengths_and_segments(model, q):
     kin = forward_kinematics(model, q)
     pts = path_points(model, kin)
     _, l, _ = _segments(pts.mask, pts.x)
-    return jnp.sum(l, -1), l
+    L = jnp.sum(l, -1)
+    if "wrap" in model.path_flags:  # the wrapped segment's length is its wrapped length
+        L, _, l = wrapped_lengths(model, pts, L, None, l)
+    return L, l
 
 
 @jax.jit
@@ -217,24 +240,34 @@ def moment_arms(model, q):
     return -length_jacobian(model, q)
 
 
-def mass_points(model, kin: Kinematics, method: str | None = None) -> PointSet:
+def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless: bool = False) -> PointSet:
     """Mass-point kinematics of all muscles, (nm, K): ``x_k``, ``J_kq``, ``J̇_kq q̇`` (METHOD §4–§5).
 
     Paths of two points only (P = 2) take the Type I formula. Otherwise the
     Type II chain of :mod:`.viapoints`: ``method`` "analytic" (supplement eqs.
     1–21) or "autodiff" (forward-mode autodiff of the closed form, METHOD
     §5.2); default ``model.mass_point_method``. Both give the same numbers to
-    rounding; docs/BENCHMARKS.md says which is faster.
+    rounding; docs/BENCHMARKS.md says which is faster. Wrapped (Type III)
+    muscles: :mod:`.wrapped` (exact or learned mode); ``skip_massless`` leaves
+    the rows of wrapped muscles built massless as their unwrapped chain (they
+    carry no mass; the dynamics uses this).
     """
     pts, xd = _path_kinematics(model, kin)
     if model.path_mask.shape[1] == 2:
-        return straight_mass_points(model.mp_alpha, pts)
-    method = method or model.mass_point_method
-    if method not in MASS_POINT_METHODS:
-        raise ValueError(f"unknown mass-point method {method!r}; known: {', '.join(MASS_POINT_METHODS)}")
-    fn = viapoint_mass_points if method == "analytic" else autodiff_mass_points
-    # the chain runs over the active points (inactive conditional points act as padding)
-    return fn(pts.mask, model.mp_alpha, pts, xd)
+        mp = straight_mass_points(model.mp_alpha, pts)
+    else:
+        method = method or model.mass_point_method
+        if method not in MASS_POINT_METHODS:
+            raise ValueError(f"unknown mass-point method {method!r}; known: {', '.join(MASS_POINT_METHODS)}")
+        fn = viapoint_mass_points if method == "analytic" else autodiff_mass_points
+        # the chain runs over the active points (inactive conditional points act as padding)
+        mp = fn(pts.mask, model.mp_alpha, pts, xd)
+    if "wrap" in model.path_flags:
+        # Type III rows: exact (autodiff of the library) or learned (METHOD §5.3 composition)
+        b = _surface_frame_bodies(model)
+        xd_s = spatial.point_velocity(kin.R[b], model.wrap_frame, kin.twist[b])
+        mp = wrapped_mass_points(model, kin, pts, xd, xd_s, mp, skip_massless)
+    return mp
 
 
 def mass_point_x(model, kin: Kinematics):
@@ -243,8 +276,12 @@ def mass_point_x(model, kin: Kinematics):
     x = pts.x
     if model.path_mask.shape[1] == 2:
         a = model.mp_alpha[..., None]
-        return (1 - a) * x[:, None, 0] + a * x[:, None, 1]
-    return closed_form_points(pts.mask, model.mp_alpha, x)
+        xk = (1 - a) * x[:, None, 0] + a * x[:, None, 1]
+    else:
+        xk = closed_form_points(pts.mask, model.mp_alpha, x)
+    if "wrap" in model.path_flags:  # Type III rows: arc-length fractions of the wrapped path
+        xk = wrapped_positions(model, kin, pts, xk)
+    return xk
 
 
 @jax.jit

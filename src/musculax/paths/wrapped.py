@@ -1,0 +1,462 @@
+"""Type III muscles: paths that wrap over surfaces (METHOD §5.3, supplement §1.2, §2, §3).
+
+A wrapped muscle's path is its active path-point polyline in which one
+segment ``x_j → x_{j+1}`` of its PathWrap range is replaced by the shortest
+path over a surface fixed on body B (:mod:`musculax.wrapping`, in surface
+coordinates). The segment is chosen per state as OpenSim's GeometryPath does
+for one wrap: the first segment of the range whose straight line cuts the
+surface ("mandatory"), otherwise the wrapping segment with the smallest
+length change. Mass points sit at arc-length fraction ``α_k`` of the whole
+path (straight segments and wrapped arc alike), as for Type II.
+
+Two modes compute the mass points (``model.wrap_groups``; :func:`set_wrap_mode`):
+
+* **exact** — the wrapping library itself. Everything is one function
+  ``g(Y)`` of world points ``Y = (path points (P), surface origin, origin +
+  e_x, + e_y, + e_z)``; the last four are fixed on B, so the surface pose rides
+  on ordinary point kinematics. ``J_kq = ∂g/∂Y · J_Y`` and
+  ``J̇_kq q̇ = ∂g/∂Y · (J̇_Y q̇) + g''[Ẏ, Ẏ]`` by forward-mode autodiff. Any path
+  (path points before, inside and after the wrap) is allowed.
+* **learned** — origin–surface–insertion muscles (two path points, the
+  paper's Type III) whose K mass points come from a network
+  ``ˢx_k = N_k(ˢx_o, ˢx_i, r)`` (:mod:`musculax.wrapping.network`), with the
+  analytic composition of METHOD §5.3 (:func:`learned_mass_points`).
+
+Muscle length and moment arms always come from the library (closed form;
+the network only supplies the mass points, i.e. the inertia).
+Exact wherever the path is smooth; the wrap/no-wrap transition and the
+switch of the chosen segment are kinks (Jacobian jumps), as in OpenSim.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import spatial
+from ..errors import ModelError
+from ..wrapping import network as _net
+from ..wrapping.ellipsoid import ellipsoid_path, ellipsoid_point_at
+from ..wrapping.geometry import _segment_crosses, cylinder_path, midpoint_fractions, point_at, sphere_path
+
+
+# ----------------------------------------------------------- one wrapped segment
+def surface_path(kind, quadrant, method, a, b, dims, arc_segments=None):
+    """``(path, mandatory)`` of one segment ``a → b`` (surface coordinates, m) over a surface.
+
+    ``dims`` (3,): cylinder (radius, length (inf: infinite), ·), sphere (radius, ·, ·),
+    ellipsoid (semi-axes; ``arc_segments``: static cap of its polyline arc). ``mandatory``: the path wraps and the straight line
+    itself cuts the surface (OpenSim's "mandatoryWrap"), which decides the segment.
+    """
+    if kind == "cylinder":
+        path = cylinder_path(a, b, dims[0], quadrant=quadrant, length=dims[1], method=method)
+        cuts = _segment_crosses(a[:2], b[:2], dims[0])[0]
+    elif kind == "sphere":
+        path = sphere_path(a, b, dims[0], quadrant=quadrant)
+        cuts = _segment_crosses(a, b, dims[0])[0]
+    else:
+        path = ellipsoid_path(a, b, dims, quadrant=quadrant, **({} if arc_segments is None else
+                                                                 dict(max_segments=arc_segments)))
+        cuts = _segment_crosses(a / dims, b / dims, 1.0)[0]  # the unit sphere of the scaled frame
+    return path, path.wrapped & cuts
+
+
+def surface_point_at(kind, path, beta):
+    """Point (3,) at arc-length fraction ``beta`` of one :func:`surface_path`."""
+    if kind == "ellipsoid":
+        return ellipsoid_point_at(path, beta)
+    return point_at(path, beta)
+
+
+def _safe_len(d):
+    l2 = jnp.sum(d * d, -1)
+    pos = l2 > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, l2, 1.0)), 0.0), pos
+
+
+def _frame(F):
+    """Surface origin (3,) and rotation (3,3) (columns: surface axes) from its 4 frame points (4,3)."""
+    o = F[0]
+    return o, jnp.stack([F[1] - o, F[2] - o, F[3] - o], axis=1)
+
+
+def wrapped_geometry(kind, quadrant, method, Y, mask, in_range, dims, alpha, arc_segments=None):
+    """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
+
+    Args:
+      kind, quadrant, method: static surface variant.
+      Y: (P+4, 3) m, active path points first (then padding), then the surface frame points.
+      mask: (P,) bool active points; in_range: (P,) bool points of the PathWrap range.
+      dims: (3,) surface size, arc_segments (static) (see :func:`surface_path`); alpha: (K,) fractions.
+    Returns:
+      ``L`` () m, segment lengths (P-1,) m (the wrapped one replaced by its wrapped length),
+      mass points (K, 3) m world.
+    """
+    P = mask.shape[0]
+    X = Y[:P]
+    o, Rs = _frame(Y[P:])
+    S = (X - o) @ Rs                                        # surface coordinates of every point
+    paths, mand = jax.vmap(lambda a, b: surface_path(kind, quadrant, method, a, b, dims, arc_segments))(S[:-1], S[1:])
+    straight, pos = _safe_len(X[1:] - X[:-1])
+    seg_ok = mask[1:] & pos
+    cand = mask[:-1] & mask[1:] & in_range[:-1] & in_range[1:] & paths.wrapped
+    mand = cand & mand
+    change = jnp.where(cand, paths.length - straight, jnp.inf)
+    c = jnp.where(jnp.any(mand), jnp.argmax(mand), jnp.argmin(change))
+    wraps = jnp.any(cand)
+    onehot = (jnp.arange(P - 1) == c) & wraps
+    seg = jnp.where(onehot, paths.length, jnp.where(seg_ok, straight, 0.0))
+    L = jnp.sum(seg)
+    # mass points: arc-length position s_k = α_k L, located segment by segment
+    cum = jnp.cumsum(seg)
+    start = cum - seg
+    s = alpha * L
+    j = jnp.clip(jnp.sum(cum[None, :] < s[:, None], -1), 0, P - 2)
+    lj = seg[j]
+    beta = jnp.where(lj > 0, (s - start[j]) / jnp.where(lj > 0, lj, 1.0), 0.0)
+    straight_pts = X[j] + beta[:, None] * (X[j + 1] - X[j])
+    pc = jax.tree_util.tree_map(lambda v: v[c], paths)
+    local = jax.vmap(surface_point_at, (None, None, 0))(kind, pc, beta)
+    wrap_pts = o + local @ Rs.T
+    x = jnp.where(((j == c) & wraps)[:, None], wrap_pts, straight_pts)
+    return L, seg, x
+
+
+# ------------------------------------------------------------------- groups
+def _groups(model, mode=None):
+    """Static ``(kind, quadrant, mode, muscle index array)`` per wrap group (optionally one mode)."""
+    return [(k, q, md, np.asarray(ix)) for k, q, md, ix in model.wrap_groups if mode in (None, md)]
+
+
+def _inputs(model, pts, ix):
+    """Gathered ``Y`` (n,P+4,3), its Jacobian (n,P+4,3,nq) and bias, mask, range for muscles ``ix``."""
+    surf, in_range = pts.wrap
+    Y = jnp.concatenate([pts.x[ix], surf.x[ix]], 1)
+    JY = jnp.concatenate([pts.jac[ix], surf.jac[ix]], 1)
+    bY = jnp.concatenate([pts.bias[ix], surf.bias[ix]], 1)
+    return Y, JY, bY, pts.mask[ix], in_range[ix]
+
+
+def wrapped_lengths(model, pts, L, JL, seg=None):
+    """Replace the rows of wrapped muscles in ``L`` (nm,), ``J_Lq`` (nm,nq) [and segment lengths].
+
+    Both modes: the library's length. ``J_Lq = ∂L/∂Y · J_Y`` by forward-mode
+    autodiff; ``JL=None`` skips it (positions only).
+    """
+    for kind, quad, _, ix in _groups(model):
+        Y, JY, _, mask, rng = _inputs(model, pts, ix)
+
+        def one(Yi, mi, ri, di):
+            f = lambda yy: wrapped_geometry(kind, quad, model.wrap_method, yy, mi, ri, di,  # noqa: E731
+                                            model.mp_alpha[0, :1], model.wrap_arc_segments)[:2]
+            Li, si = f(Yi)
+            if JL is None:
+                return Li, si, None
+            return Li, si, jax.jacfwd(lambda yy: f(yy)[0])(Yi)      # ∂L/∂Y (P+4,3)
+
+        Li, si, g = jax.vmap(one)(Y, mask, rng, model.wrap_dims[ix])
+        L = L.at[ix].set(Li)
+        if JL is not None:
+            JL = JL.at[ix].set(jnp.einsum("npa,npaq->nq", g, JY))
+        if seg is not None:
+            seg = seg.at[ix].set(si)
+    return (L, JL) if seg is None else (L, JL, seg)
+
+
+def _exact_positions(model, pts, kind, quad, ix):
+    Y, _, _, mask, rng = _inputs(model, pts, ix)
+    return jax.vmap(lambda Yi, mi, ri, di, a: wrapped_geometry(kind, quad, model.wrap_method, Yi, mi, ri, di, a,
+                                                                    model.wrap_arc_segments)[2])(
+        Y, mask, rng, model.wrap_dims[ix], model.mp_alpha[ix])
+
+
+def _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix):
+    """Exact-mode ``(x, J_kq, J̇_kq q̇)`` (n, K, …) of muscles ``ix``."""
+    Y, JY, bY, mask, rng = _inputs(model, pts, ix)
+    Yd = jnp.concatenate([Yd_paths[ix], Yd_surf[ix]], 1)
+
+    def one(Yi, JYi, bYi, Ydi, mi, ri, di, a):
+        g = lambda yy: wrapped_geometry(kind, quad, model.wrap_method, yy, mi, ri, di, a,  # noqa: E731
+                                        model.wrap_arc_segments)[2]
+        xk = g(Yi)
+        G = jax.jacfwd(g)(Yi)                                    # (K,3,P+4,3)
+        vel = lambda yy: jax.jvp(g, (yy,), (Ydi,))[1]             # noqa: E731
+        curv = jax.jvp(vel, (Yi,), (Ydi,))[1]                    # g''[Ẏ, Ẏ]
+        return xk, jnp.einsum("kcpa,paq->kcq", G, JYi), curv + jnp.einsum("kcpa,pa->kc", G, bYi)
+
+    return jax.vmap(one)(Y, JY, bY, Yd, mask, rng, model.wrap_dims[ix], model.mp_alpha[ix])
+
+
+# ------------------------------------------------------------------ learned
+_WARNED: set = set()
+
+
+def reset_wrap_warnings():
+    """Forget which muscles were already warned about (the warning is issued once per muscle)."""
+    _WARNED.clear()
+
+
+def _warn_out_of_range(model, kind, ix):
+    """Host callback: warn once per muscle whose network inputs left the training box (supplement §3)."""
+    names = [model.muscle_names[i] for i in np.asarray(ix)]
+    cfg = model.wrap_nets[kind].config
+    action = ("the exact wrapping library is used instead (out_of_range='fallback')"
+              if model.wrap_out_of_range == "fallback" else
+              "the network is used anyway; set_wrap_mode(..., out_of_range='fallback') uses the exact library")
+
+    def cb(mask, so, si, r):
+        mask, so, si, r = (np.asarray(v) for v in (mask, so, si, r))
+        n = len(names)
+        mask, so, si, r = mask.reshape(-1, n), so.reshape(-1, n, 3), si.reshape(-1, n, 3), r.reshape(-1, n)
+        for m, name in enumerate(names):
+            key = (model.muscle_names, name)
+            hit = np.flatnonzero(mask[:, m])
+            if key in _WARNED or hit.size == 0:
+                continue
+            _WARNED.add(key)
+            b = hit[0]
+            msg = _net.describe_out_of_range(cfg, so[b, m], si[b, m], r[b, m])
+            warnings.warn(f"muscle {name!r}: inputs outside the training box of its {msg}; {action}",
+                          WrapRangeWarning, stacklevel=2)
+
+    return cb
+
+
+def _report(model, kind, ix, mask, so, si, r):
+    """Warn (host side) when some input is out of range; returns a 0.0 to add to an output.
+
+    ``jax.debug.callback`` would be unrolled once per batch element under ``vmap`` (a 2000-state
+    batch compiled for minutes), so this is a ``pure_callback`` with ``vmap_method="expand_dims"``
+    (one call per batch) on stop-gradient inputs, kept alive by adding its exact 0.0 to the result.
+    Under ``lax.cond`` an unbatched in-range evaluation skips the host round trip altogether.
+    """
+    if model.wrap_out_of_range == "ignore":
+        return 0.0
+    cb = _warn_out_of_range(model, kind, ix)
+
+    def host(*a):
+        cb(*a)
+        return np.zeros(np.shape(a[0])[:-1], np.float64)  # batch dims lead the (…, n) mask
+
+    def call(a):
+        return jax.pure_callback(host, jax.ShapeDtypeStruct((), jnp.float64), *a, vmap_method="expand_dims")
+
+    args = tuple(jax.lax.stop_gradient(v) for v in (mask, so, si, r))
+    return jax.lax.cond(jnp.any(mask), call, lambda a: jnp.zeros((), jnp.float64), args)
+
+
+class WrapRangeWarning(UserWarning):
+    """A learned wrapping network was evaluated outside its training box (once per muscle)."""
+
+
+def _learned_inputs(model, kin, pts, xd, ix):
+    """Surface pose, body-B quantities and surface-frame end points of learned muscles ``ix``."""
+    B = model.wrap_body[ix]
+    RB, pB, twB = kin.R[B], kin.p[B], kin.twist[B]
+    F = model.wrap_frame[ix]
+    c0, Roff = jax.vmap(_frame)(F)
+    R = RB @ Roff                                                   # (n,3,3) surface → world
+    p = pB + spatial.matvec(RB, c0)                                 # (n,3)
+    w = spatial.matvec(RB, twB[:, :3])                              # world angular velocity of B
+    xo, xi = pts.x[ix, 0], pts.x[ix, 1]
+    so = spatial.matvec(jnp.swapaxes(R, -1, -2), xo - p)
+    si = spatial.matvec(jnp.swapaxes(R, -1, -2), xi - p)
+    return B, R, p, w, so, si
+
+
+def _body_point_world(kin, B, y):
+    """Kinematics of the points of bodies ``B`` (n,) coincident with world points ``y`` (n,k,3)."""
+    from . import body_points  # noqa: PLC0415  (circular at import time)
+    RB, pB = kin.R[B][:, None], kin.p[B][:, None]
+    local = spatial.matvec(jnp.swapaxes(RB, -1, -2), y - pB)
+    Bk = jnp.broadcast_to(B[:, None], y.shape[:2])
+    bp = body_points(kin, Bk, local)
+    v = spatial.point_velocity(kin.R[Bk], local, kin.twist[Bk])
+    return bp.jac, bp.bias, v
+
+
+def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=True):
+    """Learned-mode ``(x, J_kq, J̇_kq q̇, out-of-range mask)`` of muscles ``ix`` (n, K, …) (METHOD §5.3).
+
+    With ``x_k = p_S + R_S N_k(ˢx_o, ˢx_i, r)`` (surface S fixed on body B, world
+    angular velocity ω, ``J_B(y)`` the Jacobian of the point of B at world ``y``,
+    ``u = ẋ − v_B(x)`` an end point's velocity relative to B, ``ˢẋ = R_Sᵀ u`` and
+    ``A = R_S ∂N/∂ˢx R_Sᵀ``):
+
+        J_kq = J_B(x_k) + A_o (J_o − J_B(x_o)) + A_i (J_i − J_B(x_i))          (base + origin + insertion)
+        J̇_kq q̇ = b_B(x_k) + 2 ω × R_S ˢẋ_k + R_S (Ṅ_o ˢẋ_o + Ṅ_i ˢẋ_i)
+                 + A_o (b_o − b_B(x_o) − 2 ω × u_o) + A_i (b_i − b_B(x_i) − 2 ω × u_i)
+
+    ``b`` are the ``J̇ q̇`` of points (``b_B``: body-fixed), ``ˢẋ_k = ∂N/∂ˢx_o ˢẋ_o +
+    ∂N/∂ˢx_i ˢẋ_i`` the true rate of the mass point's surface coordinates (METHOD
+    §5.3 point 1) and ``Ṅ = d/dt ∂N/∂ˢx`` the network's curvature along the motion
+    (point 2). One ``ω × R_S ˢẋ_k`` comes from the base Jacobian's rate, the other from
+    ``Ȧ``. Ablations for docs/EXPERIMENTS.md: ``eq24=True`` builds the base rate from
+    the velocity of a body-fixed point (supplement eq. 24: drops one ``ω × R_S ˢẋ_k``),
+    ``curvature=False`` drops ``R_S Ṅ ˢẋ``.
+    """
+    net = model.wrap_nets[kind]
+    B, R, p, w, so, si = _learned_inputs(model, kin, pts, xd, ix)
+    r = model.wrap_dims[ix, 0]
+    jo, ji = pts.jac[ix, 0], pts.jac[ix, 1]
+    bo, bi = pts.bias[ix, 0], pts.bias[ix, 1]
+    Jend, bend, vend = _body_point_world(kin, B, pts.x[ix, :2])
+    uo, ui = xd[ix, 0] - vend[:, 0], xd[ix, 1] - vend[:, 1]
+    Rt = jnp.swapaxes(R, -1, -2)
+    sdo, sdi = spatial.matvec(Rt, uo), spatial.matvec(Rt, ui)
+    d = jax.vmap(_net.derivatives, (None, 0, 0, 0, 0, 0))(net, so, si, r, sdo, sdi)
+    x = p[:, None] + jnp.einsum("nab,nkb->nka", R, d.x)
+    Jk, bk, _ = _body_point_world(kin, B, x)
+    Ao = jnp.einsum("nab,nkbc,ndc->nkad", R, d.dx_do, R)               # R ∂N/∂ˢx_o Rᵀ (n,K,3,3)
+    Ai = jnp.einsum("nab,nkbc,ndc->nkad", R, d.dx_di, R)
+    jac = Jk + Ao @ (jo - Jend[:, 0])[:, None] + Ai @ (ji - Jend[:, 1])[:, None]
+    rel = jnp.einsum("nab,nkb->nka", R, d.xdot)                       # R_S ˢẋ_k = ẋ_k − v_B(x_k)
+    wk = w[:, None]
+    bias = bk + (1.0 if eq24 else 2.0) * jnp.cross(wk, rel)
+    if curvature:
+        bias = bias + jnp.einsum("nab,nkb->nka", R, jnp.einsum("nkab,nb->nka", d.dx_do_dot, sdo)
+                                 + jnp.einsum("nkab,nb->nka", d.dx_di_dot, sdi))
+    co = bo - bend[:, 0] - 2.0 * jnp.cross(w, uo)
+    ci = bi - bend[:, 1] - 2.0 * jnp.cross(w, ui)
+    bias = bias + jnp.einsum("nkab,nb->nka", Ao, co) + jnp.einsum("nkab,nb->nka", Ai, ci)
+    mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
+    x = x + _report(model, kind, ix, mask, so, si, r)
+    return x, jac, bias, mask
+
+
+def learned_positions(model, kin, pts, kind, ix):
+    """Learned-mode mass-point positions (n, K, 3) m of muscles ``ix`` and the out-of-range mask (n,)."""
+    net = model.wrap_nets[kind]
+    _, R, p, _, so, si = _learned_inputs(model, kin, pts, None, ix)
+    r = model.wrap_dims[ix, 0]
+    N = jax.vmap(_net.apply, (None, 0, 0, 0))(net, so, si, r)
+    mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
+    tick = _report(model, kind, ix, mask, so, si, r)
+    return p[:, None] + jnp.einsum("nab,nkb->nka", R, N) + tick, mask
+
+
+def _pad_K(a, K):
+    """Pad the mass-point axis (1) of ``a`` to ``K`` by repeating its first entry (zero-mass padding)."""
+    n = K - a.shape[1]
+    return a if n == 0 else jnp.concatenate([a, jnp.repeat(a[:, :1], n, axis=1)], 1)
+
+
+# ------------------------------------------------------------------ entry points
+def wrapped_positions(model, kin, pts, x):
+    """Replace the rows of wrapped muscles in mass-point positions ``x`` (nm,K,3)."""
+    K = x.shape[1]
+    for kind, quad, mode, ix in _groups(model):
+        if mode == "learned":
+            xi, mask = learned_positions(model, kin, pts, kind, ix)
+            xi = _pad_K(xi, K)
+            if model.wrap_out_of_range == "fallback":
+                xi = jnp.where(mask[:, None, None], _exact_positions(model, pts, kind, quad, ix), xi)
+        else:
+            xi = _exact_positions(model, pts, kind, quad, ix)
+        x = x.at[ix].set(xi)
+    return x
+
+
+def wrapped_mass_points(model, kin, pts, Yd_paths, Yd_surf, mp, skip_massless=False, **ablation):
+    """Replace the rows of wrapped muscles in the mass-point PointSet ``mp`` (nm, K).
+
+    ``Yd_paths`` (nm,P,3), ``Yd_surf`` (nm,4,3): world velocities of the path and frame points.
+    ``skip_massless``: leave the rows of muscles built massless (``model.wrap_massless``) as they
+    are (the dynamics: they carry no mass). ``ablation``: ``eq24``, ``curvature`` of
+    :func:`learned_mass_points` (learned rows only).
+    """
+    x, jac, bias = mp.x, mp.jac, mp.bias
+    K = x.shape[1]
+    for kind, quad, mode, ix in _groups(model):
+        if skip_massless:
+            ix = np.asarray([i for i in ix if i not in model.wrap_massless], int)
+            if ix.size == 0:
+                continue
+        if mode == "learned":
+            abl = dict(eq24="eq24" in model.wrap_ablation, curvature="curvature" not in model.wrap_ablation)
+            abl.update(ablation)
+            xl, jl, bl, mask = learned_mass_points(model, kin, pts, Yd_paths, kind, ix, **abl)
+            xi, ji, bi = _pad_K(xl, K), _pad_K(jl, K), _pad_K(bl, K)
+            if model.wrap_out_of_range == "fallback":
+                xe, je, be = _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix)
+                sel = lambda e, lv: jnp.where(mask.reshape((-1,) + (1,) * (e.ndim - 1)), e, lv)  # noqa: E731
+                xi, ji, bi = sel(xe, xi), sel(je, ji), sel(be, bi)
+        else:
+            xi, ji, bi = _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix)
+        x, jac, bias = x.at[ix].set(xi), jac.at[ix].set(ji), bias.at[ix].set(bi)
+    return type(mp)(x, jac, bias)
+
+
+# ------------------------------------------------------------------ switching modes
+def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, out_of_range: str = "warn"):
+    """A copy of ``model`` whose wrapped muscles use ``mode`` ("exact" or "learned").
+
+    Args:
+      muscles: names to switch (default: all wrapped muscles).
+      networks: ``{surface kind: WrapNet}`` for the learned mode (default: the shipped
+        pretrained network of each kind used, :func:`musculax.wrapping.network.load_pretrained`).
+      out_of_range: learned mode, inputs outside a network's training box (supplement §3):
+        "warn" (once per muscle, keep the network), "fallback" (warn once, use the exact
+        library for those states; costs the exact mode's work too) or "ignore".
+
+    The learned mode needs the paper's Type III muscle: origin and insertion only (no
+    path points), K mass points at the midpoint fractions with K the network's.
+    Raises :class:`~musculax.ModelError` naming the muscle otherwise.
+    """
+    from ..model import OUT_OF_RANGE_POLICIES, WRAP_MODES  # noqa: PLC0415
+    if mode not in WRAP_MODES:
+        raise ModelError(f"unknown wrap mode {mode!r}; known: {', '.join(WRAP_MODES)}")
+    if out_of_range not in OUT_OF_RANGE_POLICIES:
+        raise ModelError(f"unknown out_of_range policy {out_of_range!r}; known: {', '.join(OUT_OF_RANGE_POLICIES)}")
+    wrapped = {i for _, _, _, ix in model.wrap_groups for i in ix}
+    names = model.muscle_names
+    sel = set(wrapped) if muscles is None else set()
+    for nme in muscles or ():
+        if nme not in names:
+            raise ModelError(f"unknown muscle {nme!r}")
+        if names.index(nme) not in wrapped:
+            raise ModelError(f"muscle {nme!r} has no wrapping surface")
+        sel.add(names.index(nme))
+    nets = dict(model.wrap_nets)
+    mask, alpha, wmass = (np.asarray(a) for a in (model.path_mask, model.mp_alpha, model.mp_mass))
+    groups = {}
+    for kind, quad, md, ix in model.wrap_groups:
+        for i in ix:
+            new = mode if i in sel else md
+            if new == "learned" and md != "learned":
+                if kind not in nets:
+                    if networks is not None and kind in networks:
+                        nets[kind] = networks[kind]
+                    elif kind in _net.SURFACES:
+                        nets[kind] = _net.load_pretrained(kind)
+                    else:
+                        raise ModelError(f"muscle {names[i]!r}: no learned network for a {kind} (use mode 'exact')")
+                if quad != "all":
+                    raise ModelError(f"muscle {names[i]!r}: the wrapping networks are trained without a quadrant "
+                                     f"constraint, this {kind} has quadrant {quad!r}; use mode 'exact'")
+                _check_learnable(names[i], kind, nets[kind], mask[i], alpha[i], wmass[i])
+            groups.setdefault((kind, quad, new), []).append(int(i))
+    if networks:
+        nets.update(networks)
+    return dataclasses.replace(model, wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(groups.items())),
+                               wrap_nets=nets, wrap_out_of_range=out_of_range)
+
+
+def _check_learnable(name, kind, net, path_mask, alpha, mass):
+    cfg = net.config
+    if cfg.surface != kind:
+        raise ModelError(f"muscle {name!r}: the network for a {kind} was trained on a {cfg.surface}")
+    if int(path_mask.sum()) != 2:
+        raise ModelError(f"muscle {name!r}: the learned wrap mode needs origin and insertion only "
+                         f"(this path has {int(path_mask.sum())} points); use mode 'exact'")
+    K = cfg.K
+    valid = np.ones(alpha.shape, bool) if not mass.any() else mass > 0
+    k_muscle = int(valid.sum()) if mass.any() else None
+    a = alpha[:K]
+    if (k_muscle is not None and k_muscle != K) or not np.allclose(a, np.asarray(midpoint_fractions(K)), atol=1e-12):
+        raise ModelError(f"muscle {name!r}: the {kind} network gives K = {K} mass points at the midpoint fractions; "
+                         f"this muscle has {k_muscle if k_muscle is not None else len(alpha)} at {np.round(alpha, 4)}")
