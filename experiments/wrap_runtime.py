@@ -48,7 +48,7 @@ from musculax import paths, spatial  # noqa: E402
 from musculax.paths import wrapped as W  # noqa: E402
 
 OUT = Path(__file__).resolve().parents[1] / "docs" / "experiments"
-ARM26 = "/work/shared/models/arm26.osim"
+ARM26 = str(Path(__file__).resolve().parents[2] / "shared" / "models" / "arm26.osim")  # ../shared beside the repo
 Q0 = (0.3, 0.2, 1.2)  # (q0, q2, q1): wrapping, at rest
 VARIANTS = [("full (ours)", ()), ("eq24 base rate", ("eq24",)), ("no curvature term", ("curvature",)),
             ("eq24 + no curvature", ("eq24", "curvature"))]
