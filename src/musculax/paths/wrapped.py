@@ -253,7 +253,7 @@ class WrapRangeWarning(UserWarning):
     """A learned wrapping network was evaluated outside its training box (once per muscle)."""
 
 
-def _learned_inputs(model, kin, pts, xd, ix):
+def _learned_inputs(model, kin, pts, ix):
     """Surface pose, body-B quantities and surface-frame end points of learned muscles ``ix``."""
     B = model.wrap_body[ix]
     RB, pB, twB = kin.R[B], kin.p[B], kin.twist[B]
@@ -300,7 +300,7 @@ def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=
     ``curvature=False`` drops ``R_S Ṅ ˢẋ``.
     """
     net = model.wrap_nets[kind]
-    B, R, p, w, so, si = _learned_inputs(model, kin, pts, xd, ix)
+    B, R, p, w, so, si = _learned_inputs(model, kin, pts, ix)
     r = model.wrap_dims[ix, 0]
     jo, ji = pts.jac[ix, 0], pts.jac[ix, 1]
     bo, bi = pts.bias[ix, 0], pts.bias[ix, 1]
@@ -331,7 +331,7 @@ def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=
 def learned_positions(model, kin, pts, kind, ix):
     """Learned-mode mass-point positions (n, K, 3) m of muscles ``ix`` and the out-of-range mask (n,)."""
     net = model.wrap_nets[kind]
-    _, R, p, _, so, si = _learned_inputs(model, kin, pts, None, ix)
+    _, R, p, _, so, si = _learned_inputs(model, kin, pts, ix)
     r = model.wrap_dims[ix, 0]
     N = jax.vmap(_net.apply, (None, 0, 0, 0))(net, so, si, r)
     mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
