@@ -11,6 +11,20 @@ import musculax as mx
 from musculax import spatial
 from musculax.paths import mass_point_x
 
+# The two xdist workers compile many identical programs (the OpenSim models' wrapped paths take
+# minutes); a persistent compilation cache shared by the session's workers lets the second one
+# reuse the first one's executables. It lives in a fresh temporary directory per run.
+def pytest_configure(config):
+    import os
+    import tempfile
+    run = getattr(config, "workerinput", {}).get("testrunuid")   # shared by the workers of one run
+    if run is None:
+        return
+    root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
+    os.makedirs(root, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", root)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
 JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]
 
 

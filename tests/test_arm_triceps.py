@@ -34,7 +34,7 @@ def test_default_arm_has_no_wrapped_muscle():
 
 def test_triceps_model(wrapped):
     assert wrapped.muscle_names[-1] == TRICEPS["name"]
-    assert [(k, q, md) for k, q, md, _ in wrapped.wrap_groups] == [("cylinder", "all", "learned")]
+    assert [(k, q, md) for k, q, md, _ in wrapped.wrap_groups] == [(("cylinder",), ("all",), "learned")]
     exact = mx.models.arm(triceps=True, wrap_mode="exact")
     assert [md for _, _, md, _ in exact.wrap_groups] == ["exact"]
     # same physiological mass rule as the other muscles; total mass unchanged

@@ -245,9 +245,11 @@ def test_bad_motions_are_refused(case, tmp_path, capsys):
 def test_muscle_mass_options_through_cli(case, tmp_path):
     base = case["ours"]["lp6"]
     out = {}
-    # arm26's inertial wrapped muscles (exact mode) compile for ~1 min per run: its fraction option
-    # is left to the leg (the same code path)
-    opts = ("0", "physiological") if case["name"] == "arm26" else ("0", "0.8", "physiological")
+    # arm26 with inertial muscles compiles its exact-mode wrapped mass points, TRIlong's three wraps
+    # included, for many minutes (docs/BENCHMARKS.md): its massive options are left to the leg (the
+    # same code path); the wrapped muscles' inertia is checked on small models in
+    # test_wrapping_muscles.py
+    opts = ("0",) if case["name"] == "arm26" else ("0", "0.8", "physiological")
     for opt in opts:
         p = tmp_path / f"{opt}.sto"
         assert main(["id", str(case["path"]), str(case["motion"]), "-o", str(p), "-q", "--lowpass", "6",

@@ -167,11 +167,22 @@ def test_unsupported_forces_and_constraints(tmp_path):
         mx.load_osim(_write(tmp_path, text, "w.osim"))
 
 
-def test_one_warning_lists_what_is_not_applied():
+def test_one_warning_lists_what_is_not_applied(tmp_path):
+    # arm26: every wrap is applied now (TRIlong's three included), so nothing is left to warn about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", mx.io.OsimWarning)
+        arm = mx.load_osim(MODELS / "arm26.osim")
+    k = arm.muscle_names.index("TRIlong")
+    assert any(len(kd) == 3 and k in ix for kd, _, _, ix in arm.wrap_groups)
+    # an unsupported wrap object (a torus) keeps the straight path and is listed, once, by muscle
+    text = (MODELS / "arm26.osim").read_text()
+    assert text.count("<WrapEllipsoid name=\"TRIlonghh\">") == 1
+    torus = text.replace("<WrapEllipsoid name=\"TRIlonghh\">", "<WrapTorus name=\"TRIlonghh\">").replace(
+        "</WrapEllipsoid>", "</WrapTorus>", 1)
     with pytest.warns(mx.io.OsimWarning) as rec:
-        model = mx.load_osim(MODELS / "arm26.osim")
+        model = mx.load_osim(_write(tmp_path, torus, "torus.osim"), strict=False)
     assert len(rec) == 1
-    assert re.search("wrapping not yet applied.*TRIlong: 3 wraps", str(rec[0].message))  # one wrap per muscle
+    assert re.search(r"wrapping not yet applied.*TRIlong: unsupported TRIlonghh \(WrapTorus\)", str(rec[0].message))
     assert "not applied" in model.summary()
     # conditional and moving path points are applied: every leg6dof9musc muscle loads, nothing to warn about
     with warnings.catch_warnings():
@@ -254,7 +265,9 @@ def test_physiological_and_explicit_masses(leg_doc):
 
 
 def test_rajagopal_loads():
-    with pytest.warns(mx.io.OsimWarning, match="wrapping not yet applied"):
+    with pytest.warns(mx.io.OsimWarning, match="actuators not loaded") as rec:
         m = mx.load_osim(MODELS / "Rajagopal2016.osim")
+    assert "wrapping not yet applied" not in str(rec[0].message)   # all 42 wrapped muscles applied
+    assert sum(len(ix) for _, _, _, ix in m.wrap_groups) == 42
     # 39 coordinates, 8 locked, 2 coupled (dependent)
     assert m.nq == 29 and m.n_muscles == 80 and "mtp_angle_r" not in m.coordinate_names  # locked

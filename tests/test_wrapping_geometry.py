@@ -16,11 +16,12 @@ R = 0.1
 N = 3000
 
 
-def _build(kind, r, quadrant):
+def _build(kind, r, quadrant, second_wrap=False):
     """Origin on body A, insertion on body B (free joints from ground); wrap surface on ground at identity.
 
     Setting A's and B's translations then puts the path's end points exactly at the
-    sample positions in the wrap frame.
+    sample positions in the wrap frame. ``second_wrap``: the path also holds a PathWrap over an
+    inactive cylinder, which switches OpenSim's cylinder to its several-wraps construction.
     """
     m = osim.Model()
     g = m.getGround()
@@ -31,6 +32,12 @@ def _build(kind, r, quadrant):
     w.setName("surf")
     w.set_quadrant(quadrant)
     g.addWrapObject(w)
+    if second_wrap:
+        d = osim.WrapCylinder()
+        d.set_radius(0.001)
+        d.setName("inactive")
+        d.set_active(False)
+        g.addWrapObject(d)
     bodies = []
     for n in ("A", "B"):
         b = osim.Body(n, 1.0, osim.Vec3(0), osim.Inertia(1.0))
@@ -42,14 +49,16 @@ def _build(kind, r, quadrant):
     gp.appendNewPathPoint("o", bodies[0], osim.Vec3(0))
     gp.appendNewPathPoint("i", bodies[1], osim.Vec3(0))
     gp.addPathWrap(w)
+    if second_wrap:
+        gp.addPathWrap(d)
     m.addForce(ps)
     s = m.initSystem()
     return m, s, ps
 
 
 class Oracle:
-    def __init__(self, kind, quadrant):
-        self.m, self.s, self.ps = _build(kind, R, quadrant)
+    def __init__(self, kind, quadrant, second_wrap=False):
+        self.m, self.s, self.ps = _build(kind, R, quadrant, second_wrap)
         self.cs = [self.m.getCoordinateSet().get(k) for k in (3, 4, 5, 9, 10, 11)]  # translations of A, B
 
     def set(self, o, i):
@@ -118,6 +127,38 @@ def test_lengths_match_opensim_unconstrained(kind, method):
     e = _rel(p.length, L)
     print(f"{kind}/{method}: max rel err wrapped {e[w].max():.2e} ({w.sum()}), straight {e[~w].max():.2e} ({(~w).sum()})")
     assert e[w].max() < 1e-6 and e[~w].max() < 1e-6
+
+
+@pytest.mark.parametrize("quadrant", ["all"])
+def test_cylinder_several_wraps_construction_matches_opensim(quadrant):
+    """With several PathWraps OpenSim slides the cylinder's tangent points along the axis until the
+    line and the helix meet within 0.1° (``single=False``); it changes lengths by up to ~5e-3 here.
+
+    Known gap: where the slide takes one or more restarts our restatement ends up to 7e-5 (rel.)
+    away from OpenSim 4.6 (a literal transcription of the published algorithm agrees with ours, not
+    with the 4.6 binary); where it needs none (most configurations) the two agree to rounding. With a
+    quadrant constraint ("+x") the gap is larger (median 6e-6, max 6e-2 relative): not asserted.
+    """
+    O, I, _, w_os = _case("cylinder", quadrant)
+    idx = np.flatnonzero(w_os)[:150]
+    idx = np.concatenate([idx, np.flatnonzero(~w_os)[:50]])
+    L = Oracle("cylinder", quadrant, second_wrap=True).lengths(O[idx], I[idx])
+    f = jax.jit(jax.vmap(lambda o, i: cylinder_path(o, i, R, quadrant=quadrant, method="opensim", single=False)))
+    p = f(O[idx], I[idx])
+    single = _batch("cylinder", quadrant, "opensim")(O[idx], I[idx])
+    w = np.asarray(p.wrapped)
+    short = w & (np.abs(np.asarray(p.dtheta)) <= np.pi)   # the known long-wrap gap of the quadrant test
+    e = _rel(p.length, L)
+    moved = _rel(single.length, L)
+    print(f"several wraps, {quadrant}: max rel {e[short].max():.2e} on {short.sum()}; single-wrap construction "
+          f"off by up to {moved[short].max():.2e}")
+    assert short.sum() >= 100 and e[~w].max() < 1e-12
+    assert np.median(e[short]) < 1e-12 and e[short].max() < 1e-4
+    # the slide matters, and where OpenSim slides ours is nearer to it than the single-wrap path
+    slid = short & (moved > 1e-12)
+    ratio = e[slid] / moved[slid]
+    print(f"  slid {slid.sum()}: error / single-wrap error median {np.median(ratio):.2f}, max {ratio.max():.2f}")
+    assert slid.sum() >= 20 and moved[slid].max() > 1e-3 and np.median(ratio) < 0.5 and e[slid].max() < 0.1 * moved[slid].max()
 
 
 def test_cylinder_geodesic_is_shorter_than_opensim():

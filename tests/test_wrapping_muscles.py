@@ -69,7 +69,7 @@ def test_exact_mode_jacobians_match_autodiff(kind, method, via):
 
 def test_learned_mode_jacobians_match_autodiff_and_ablations_do_not():
     model = mx.set_wrap_mode(_arm(), "learned")
-    assert model.wrap_groups == (("cylinder", "all", "learned", (0,)),)
+    assert model.wrap_groups == ((("cylinder",), ("all",), "learned", (0,)),)
     q, qd = _states(8, seed=2)
     _assert_wraps(model, q)
     xo, Jo, bo = _kinematics(model)[1](q, qd)
@@ -146,8 +146,15 @@ def test_out_of_range_inputs_warn_once_and_fall_back():
 def test_set_wrap_mode_refuses_what_the_networks_cannot_do():
     with pytest.raises(mx.ModelError, match="'tri'.*origin and insertion only"):
         mx.set_wrap_mode(_arm(via=True), "learned")
-    with pytest.raises(mx.ModelError, match="no learned network for a ellipsoid"):
-        mx.set_wrap_mode(_arm("ellipsoid"), "learned")
+    # the ellipsoid has a shipped network now; a muscle with two wraps has none
+    assert mx.set_wrap_mode(_arm("ellipsoid"), "learned").wrap_groups[0][:3] == (("ellipsoid",), ("all",), "learned")
+    two = mx.ModelBuilder()
+    two.add_body(mx.Body("a", 1.0, (0, 0, 0), (0.01, 0.01, 0.01, 0, 0, 0)))
+    two.add_joint(mx.Joint("j", "revolute", "ground", "a", coordinates=[mx.Coordinate("q")]))
+    two.add_muscle(mx.Muscle("m2", [("ground", (0, 0.1, 0)), ("a", (0, -0.1, 0))],
+                             wraps=[mx.WrapSurface("cylinder", "a", 0.01), mx.WrapSurface("sphere", "a", 0.02)]))
+    with pytest.raises(mx.ModelError, match="'m2'.*one wrap per muscle, this one has 2"):
+        mx.set_wrap_mode(two.build(), "learned")
     with pytest.raises(mx.ModelError, match="unknown muscle 'nope'"):
         mx.set_wrap_mode(_arm(), "learned", muscles=["nope"])
     with pytest.raises(mx.ModelError, match="'bic' has no wrapping surface"):
@@ -206,17 +213,25 @@ def arm26():
     for qq in q:
         lengths(qq)
         r.append([[oms.get(m).computeMomentArm(s, cs.get(c)) for c in model.coordinate_names] for m in names])
+    # how many wraps of each muscle OpenSim has active in each state (tangent-point pairs in its path)
+    n_active = []
+    for qq in q:
+        lengths(qq)
+        n_active.append([sum(osim.PathWrapPoint.safeDownCast(cp.get(j)) is not None for j in range(cp.getSize())) // 2
+                         for cp in (oms.get(m).getGeometryPath().getCurrentPath(s) for m in names)])
     Q = jnp.asarray(q)
     ours = dict(L=np.asarray(mx.muscle_lengths(model, Q)), r=np.asarray(mx.moment_arms(model, Q)))
-    return dict(model=model, q=q, L=L, fd=fd, r=np.array(r), ours=ours)
+    return dict(model=model, q=q, L=L, fd=fd, r=np.array(r), ours=ours, n_active=np.array(n_active))
 
 
+# one worker runs every arm26 test (--dist loadgroup), so its fixture is computed once
+@pytest.mark.xdist_group("arm26-wrapping")
 @pytest.mark.parametrize("muscle, kind", [("TRIlat", "cylinder"), ("TRImed", "cylinder"), ("BRA", "cylinder"),
                                           ("BIClong", "ellipsoid")])
 def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind):
     model = arm26["model"]
     k = model.muscle_names.index(muscle)
-    assert any(kd == kind and k in ix for kd, _, _, ix in model.wrap_groups)
+    assert any(kd == (kind,) and k in ix for kd, _, _, ix in model.wrap_groups)
     L, Lo = arm26["ours"]["L"][:, k], arm26["L"][:, k]
     r, fd, ro = arm26["ours"]["r"][:, k], arm26["fd"][:, k], arm26["r"][:, k]
     # the states are not vacuous: the wrap is active in some and not in others
@@ -242,3 +257,34 @@ def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind
         assert np.max(np.abs(r - fd)) < 5e-5
         assert np.median(np.abs(r - fd)) < 1e-7
     assert np.max(np.abs(fd)) > 5e-3
+
+
+@pytest.mark.xdist_group("arm26-wrapping")
+def test_arm26_triceps_long_head_with_three_wraps(arm26):
+    """TRIlong wraps over a cylinder, an ellipsoid and a second cylinder (OpenSim iterates them).
+
+    Where OpenSim has at most one of them active our path is OpenSim's (measured 1.4e-7 relative: the
+    cylinders' several-wraps slide, see test_wrapping_geometry). Where two are active at once OpenSim
+    4.6 sums straight pieces to its first pass's tangent points but arcs from its last pass (its
+    reported path and length do not agree with each other); ours is the consistent fixed point of
+    the same iteration. Measured there: 0–4.7 mm shorter than OpenSim.
+    """
+    model = arm26["model"]
+    k = model.muscle_names.index("TRIlong")
+    assert any(kd == ("cylinder", "ellipsoid", "cylinder") and k in ix for kd, _, _, ix in model.wrap_groups)
+    L, Lo, n = arm26["ours"]["L"][:, k], arm26["L"][:, k], arm26["n_active"][:, k]
+    one, two = n <= 1, n >= 2
+    assert one.sum() >= 10 and two.sum() >= 3 and np.any(n == 1)
+    rel = np.abs(L - Lo) / Lo
+    print(f"TRIlong: ≤1 active wrap {one.sum()} states, max rel {rel[one].max():.1e}; two or more {two.sum()}, "
+          f"ours − OpenSim {np.min(L[two] - Lo[two]) * 1e3:.2f} … {np.max(L[two] - Lo[two]) * 1e3:.2f} mm")
+    assert rel[one].max() < 1e-6
+    assert np.max(np.abs(L[two] - Lo[two])) < 6e-3
+    # the moment arms are still the exact derivative of our length (central difference of it)
+    r = arm26["ours"]["r"][:, k]
+    h = 1e-6
+    Q = jnp.asarray(arm26["q"])   # same batch shape as the fixture's call: no new compile
+    fd = np.stack([-(np.asarray(mx.muscle_lengths(model, Q + h * e))[:, k] - np.asarray(mx.muscle_lengths(model, Q - h * e))[:, k])
+                   / (2 * h) for e in np.eye(model.nq)], -1)
+    print(f"TRIlong moment arms vs central difference of our length: max {np.max(np.abs(r - fd)):.1e} m")
+    assert np.max(np.abs(r - fd)) < 1e-7

@@ -89,9 +89,9 @@ def _sagittal_panel(ax, model, q, tri, frames):
     R, p = (np.asarray(a) for a in body_transforms(model, qf))
     xk = np.asarray(mass_point_positions(model, qf))[:, tri["index"]]
     hum, fore = model.body_names.index("humerus"), model.body_names.index("forearm")
-    wb = int(np.asarray(model.wrap_body)[tri["index"]])
-    c_loc = np.asarray(model.wrap_frame)[tri["index"], 0]
-    radius = float(np.asarray(model.wrap_dims)[tri["index"], 0])
+    wb = int(np.asarray(model.wrap_body)[tri["index"], 0])
+    c_loc = np.asarray(model.wrap_frame)[tri["index"], 0, 0]
+    radius = float(np.asarray(model.wrap_dims)[tri["index"], 0, 0])
     o_loc, i_loc = (np.asarray(TRICEPS[k][1]) for k in ("origin", "insertion"))
     colors = plt.cm.viridis(np.linspace(0.0, 0.85, len(frames)))
     for f, col, Rf, pf, xf in zip(frames, colors, R, p, xk):

@@ -174,8 +174,10 @@ class MuscleWrap:
     """A muscle's use of a :class:`WrapSurface` over the path-point range ``range``
     (OpenSim's PathWrap: 1-based first and last point, a value < 1 means the
     origin / the insertion). The wrap is applied to one segment between two
-    consecutive active points of the range, chosen as OpenSim does (the first one
-    whose straight line cuts the surface, else the smallest length change)."""
+    consecutive points of the range (active path points and the tangent points of
+    the muscle's other wraps), chosen as OpenSim does (the first one whose straight
+    line cuts the surface, else the smallest length change); several wraps are
+    iterated as OpenSim iterates them (see :mod:`musculax.paths.wrapped`)."""
 
     surface: WrapSurface
     range: Sequence[int] = (-1, -1)
@@ -190,9 +192,9 @@ class Muscle:
     may also be a :class:`ConditionalPathPoint`, and any point a
     :class:`MovingPathPoint`. Straight-line
     (Type I) muscles have two points; with path points (Type II, METHOD
-    §5.2) the material slides through them. ``wraps``: at most one
-    :class:`MuscleWrap` (or a bare :class:`WrapSurface`, meaning the whole path)
-    makes it a Type III muscle (METHOD §5.3, exact mode). ``mass`` (kg, 0 for a
+    §5.2) the material slides through them. ``wraps``: :class:`MuscleWrap` s (or
+    bare :class:`WrapSurface` s, meaning the whole path), applied in order as
+    OpenSim's PathWrapSet is, make it a Type III muscle (METHOD §5.3, exact mode). ``mass`` (kg, 0 for a
     massless muscle) is spread over ``mass_points`` point masses at material
     fractions ``alphas`` (default midpoint rule ``(k + ½)/K``, METHOD §4) with
     weights ``weights`` (default equal). Hill-model parameters
@@ -216,6 +218,8 @@ class Muscle:
 
 
 WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
+#: wraps per muscle (each adds two nodes to the path and one surface evaluation per segment and pass)
+MAX_WRAPS = 8
 WRAP_METHODS = ("geodesic", "opensim")
 #: how a Type III muscle's mass points are computed: the wrapping library itself ("exact", Jacobians
 #: by autodiff) or a learned network (METHOD §5.3, analytic J_base / J_ori / J_ins composition)
@@ -282,15 +286,18 @@ class Model:
     optimal_fiber_length: jax.Array
     tendon_slack_length: jax.Array
     pennation_angle: jax.Array
-    # wrapping surfaces (Type III, one per wrapped muscle; unwrapped rows are inert padding):
-    # body, the surface frame's origin and its unit-axis tips in body coordinates (4 body-fixed
-    # points, so the surface pose is carried by ordinary point kinematics), size (cylinder:
-    # radius, length (inf: infinite), 0; sphere: radius, 0, 0; ellipsoid: semi-axes), and which
-    # path points (model order) lie in the PathWrap range
-    wrap_body: jax.Array  # (nm,) int
-    wrap_frame: jax.Array  # (nm, 4, 3) m
-    wrap_dims: jax.Array  # (nm, 3) m
-    wrap_range: jax.Array  # (nm, P) bool
+    # wrapping surfaces (Type III; W slots per muscle, the muscle's PathWraps in order; unused
+    # slots and unwrapped rows are inert padding): body, the surface frame's origin and its
+    # unit-axis tips in body coordinates (4 body-fixed points, so the surface pose is carried by
+    # ordinary point kinematics), size (cylinder: radius, length (inf: infinite), 0; sphere:
+    # radius, 0, 0; ellipsoid: semi-axes), which path points (model order) lie in the PathWrap
+    # range, and the surface's identity within the muscle (OpenSim skips a segment between two
+    # tangent points of the same wrap object)
+    wrap_body: jax.Array  # (nm, W) int
+    wrap_frame: jax.Array  # (nm, W, 4, 3) m
+    wrap_dims: jax.Array  # (nm, W, 3) m
+    wrap_range: jax.Array  # (nm, W, P) bool
+    wrap_surface_id: jax.Array  # (nm, W) int
     # learned mode: {surface kind: WrapNet} (pytrees; empty unless some muscle is learned)
     wrap_nets: dict
     # static structure
@@ -306,8 +313,8 @@ class Model:
     path_flags: tuple = _static(default=())
     # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
     mass_point_method: str = _static(default="analytic")
-    # Type III: ((kind, quadrant, mode, muscle indices), …) one group per static surface variant and
-    # mode (WRAP_MODES); the cylinder construction, "geodesic" (true shortest path) or "opensim"
+    # Type III: ((kinds, quadrants, mode, muscle indices), …) one group per static surface variant
+    # (tuples with one entry per wrap slot used) and mode (WRAP_MODES); the cylinder construction, "geodesic" (true shortest path) or "opensim"
     # (OpenSim 4.6's); the learned mode's out-of-range policy (OUT_OF_RANGE_POLICIES)
     wrap_groups: tuple = _static(default=())
     wrap_method: str = _static(default="geodesic")
@@ -689,11 +696,13 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     alpha = np.zeros((nm, K))
     mpm = np.zeros((nm, K))
     hill = np.zeros((nm, 4))
-    wbody = np.zeros(nm, np.int32)
-    wframe = np.zeros((nm, 4, 3))
-    wframe[:, 1:] = np.eye(3)
-    wdims = np.ones((nm, 3))
-    wrng = np.zeros((nm, P), bool)
+    W = max([1] + [len(m.wraps) for m in muscles])
+    wbody = np.zeros((nm, W), np.int32)
+    wframe = np.zeros((nm, W, 4, 3))
+    wframe[:, :, 1:] = np.eye(3)
+    wdims = np.ones((nm, W, 3))
+    wrng = np.zeros((nm, W, P), bool)
+    wsid = np.zeros((nm, W), np.int32)
     wgroups = {}
     if wrap_method not in WRAP_METHODS:
         raise ModelError(f"unknown wrap_method {wrap_method!r}; known: {', '.join(WRAP_METHODS)}")
@@ -768,9 +777,10 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
             raise ModelError(f"{where}: non-finite muscle parameter")
         hill[mi] = hp
         wraps = list(m.wraps)
-        if len(wraps) > 1:
-            raise ModelError(f"{where}: at most one wrap per muscle is supported, got {len(wraps)}")
-        for w in wraps:
+        if len(wraps) > MAX_WRAPS:
+            raise ModelError(f"{where}: at most {MAX_WRAPS} wraps per muscle are supported, got {len(wraps)}")
+        kinds, quads, seen = [], [], []
+        for slot, w in enumerate(wraps):
             if isinstance(w, WrapSurface):
                 w = MuscleWrap(w)
             ws = w.surface
@@ -797,16 +807,22 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
                     dims = np.array([ws.radius, np.inf if ws.length is None else float(ws.length), 0.0])
             Rw = euler_xyz(_vec(ws.rotation, 3, f"{wl} rotation"))
             t = _vec(ws.translation, 3, f"{wl} translation")
-            wbody[mi] = bidx[ws.body]
-            wframe[mi] = np.vstack([t, t + Rw.T])  # rows: origin, origin + each axis (columns of Rw)
-            wdims[mi] = dims
+            wbody[mi, slot] = bidx[ws.body]
+            wframe[mi, slot] = np.vstack([t, t + Rw.T])  # rows: origin, origin + each axis (columns of Rw)
+            wdims[mi, slot] = dims
             n = len(m.path)
             lo, hi = (int(v) for v in w.range)
             lo, hi = (0 if lo < 1 else lo - 1), (n - 1 if hi < 1 else hi - 1)
             if not 0 <= lo < hi <= n - 1:
                 raise ModelError(f"{wl}: range {tuple(w.range)} covers no segment of a {n}-point path")
-            wrng[mi, lo:hi + 1] = True
-            wgroups.setdefault((ws.kind, ws.quadrant, "exact"), []).append(mi)
+            wrng[mi, slot, lo:hi + 1] = True
+            # the same surface used by two PathWraps is one wrap object (first slot that uses it)
+            wsid[mi, slot] = next((k for k, o in enumerate(seen) if o == ws), slot)
+            seen.append(ws)
+            kinds.append(ws.kind)
+            quads.append(ws.quadrant)
+        if wraps:
+            wgroups.setdefault((tuple(kinds), tuple(quads), "exact"), []).append(mi)
             flags.add("wrap")
 
     gravity = _vec(gravity, 3, "gravity")
@@ -856,10 +872,12 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         wrap_frame=jnp.asarray(wframe),
         wrap_dims=jnp.asarray(wdims),
         wrap_range=jnp.asarray(wrng),
+        wrap_surface_id=jnp.asarray(wsid),
         wrap_nets={},
         wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(wgroups.items())),
-        wrap_arc_segments=int(max([1] + [np.ceil(2.0 * wdims[i].max() / 1e-3) + 1 for (k, _, _), ix in wgroups.items()
-                                        if k == "ellipsoid" for i in ix])),
+        wrap_arc_segments=int(max([1] + [np.ceil(2.0 * wdims[i, w].max() / 1e-3) + 1
+                                        for (ks, _, _), ix in wgroups.items()
+                                        for w, k in enumerate(ks) if k == "ellipsoid" for i in ix])),
         wrap_massless=tuple(int(i) for ix in wgroups.values() for i in ix if not np.any(mpm[i] > 0)),
         wrap_method=wrap_method,
         body_names=tuple(body_names),

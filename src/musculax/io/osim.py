@@ -40,10 +40,10 @@ What maps to what
   the constant 0 and a missing coordinate socket evaluates the function at 0.
   The points' locations are converted from their (offset) frames to bodies.
 * Wrap objects and PathWraps are parsed (:class:`WrapObject`,
-  ``OsimMuscle.wraps``). :func:`load_osim` applies a muscle's single active
-  WrapCylinder, WrapSphere or WrapEllipsoid (Type III, METHOD §5.3); muscles
-  with other wrap objects (tori) or several wraps keep their straight
-  path-point path and are listed as not applied.
+  ``OsimMuscle.wraps``). :func:`load_osim` applies a muscle's active
+  WrapCylinders, WrapSpheres and WrapEllipsoids, in PathWrapSet order (Type
+  III, METHOD §5.3); muscles with other wrap objects (tori) keep their
+  straight path-point path and are listed as not applied.
 
 Everything else is listed in one :class:`OsimWarning`; a force or constraint
 that would change the dynamics (springs, contact, ligaments, enforced
@@ -86,8 +86,8 @@ from defusedxml.ElementTree import DefusedXMLParser
 from ..errors import ModelError
 from ..joints import TransformAxis
 from ..joints import functions as fn
-from ..model import (GROUND, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint, ModelBuilder,
-                     MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
+from ..model import (GROUND, MAX_WRAPS, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint,
+                     ModelBuilder, MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
 
 #: muscle density (kg/m³) and specific tension (Pa) of the "physiological" option
 MUSCLE_DENSITY = 1059.7
@@ -884,8 +884,9 @@ _WRAP_KINDS = {"WrapCylinder": "cylinder", "WrapSphere": "sphere", "WrapEllipsoi
 
 
 def _muscle_wraps(d: OsimDocument, muscles):
-    """``({muscle: (MuscleWrap,)}, [reasons for muscles left unwrapped])``, see :func:`load_osim`."""
+    """``({muscle: (MuscleWrap, …)}, [reasons for muscles left unwrapped])``, see :func:`load_osim`."""
     objs = {w.name: w for w in d.wrap_objects}
+    surfaces = {}
     out, skipped = {}, []
     for m in muscles:
         used = [(pw, objs.get(pw.wrap_object)) for pw in m.wraps]
@@ -894,26 +895,33 @@ def _muscle_wraps(d: OsimDocument, muscles):
             continue
         bad = [f"{pw.wrap_object} ({'missing' if w is None else w.kind})" for pw, w in used
                if w is None or w.kind not in _WRAP_KINDS]
-        if bad or len(used) > 1:
-            why = f"unsupported {', '.join(bad)}" if bad else f"{len(used)} wraps (one per muscle supported)"
+        if bad or len(used) > MAX_WRAPS:
+            why = f"unsupported {', '.join(bad)}" if bad else f"{len(used)} wraps (at most {MAX_WRAPS})"
             skipped.append(f"{m.name}: {why}")
             continue
-        pw, w = used[0]
-        kind = _WRAP_KINDS[w.kind]
-        where = f"{d.path}: wrap object {w.name!r} ({w.kind})"
-        try:
-            if kind == "ellipsoid":
-                dims = tuple(float(v) for v in np.atleast_1d(w.properties["dimensions"]))
-                surf = WrapSurface(kind, w.body, None, tuple(w.translation), tuple(w.rotation), w.quadrant,
-                                   name=w.name, dimensions=dims)
-            else:
-                length = w.properties.get("length", 1.0) if kind == "cylinder" else None  # OpenSim's default 1 m
-                surf = WrapSurface(kind, w.body, float(w.properties["radius"]), tuple(w.translation),
-                                   tuple(w.rotation), w.quadrant, None if length is None else float(length), w.name)
-        except (KeyError, TypeError, ValueError) as e:
-            raise ModelError(f"{where}: missing or malformed size ({e})") from None
-        out[m.name] = (MuscleWrap(surf, tuple(pw.range)),)
+        out[m.name] = tuple(MuscleWrap(_wrap_surface(d, w, surfaces), tuple(pw.range)) for pw, w in used)
     return out, skipped
+
+
+def _wrap_surface(d: OsimDocument, w, cache):
+    """The :class:`WrapSurface` of wrap object ``w`` (one object per name, shared by its muscles)."""
+    if w.name in cache:
+        return cache[w.name]
+    kind = _WRAP_KINDS[w.kind]
+    where = f"{d.path}: wrap object {w.name!r} ({w.kind})"
+    try:
+        if kind == "ellipsoid":
+            dims = tuple(float(v) for v in np.atleast_1d(w.properties["dimensions"]))
+            surf = WrapSurface(kind, w.body, None, tuple(w.translation), tuple(w.rotation), w.quadrant,
+                               name=w.name, dimensions=dims)
+        else:
+            length = w.properties.get("length", 1.0) if kind == "cylinder" else None  # OpenSim's default 1 m
+            surf = WrapSurface(kind, w.body, float(w.properties["radius"]), tuple(w.translation),
+                               tuple(w.rotation), w.quadrant, None if length is None else float(length), w.name)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelError(f"{where}: missing or malformed size ({e})") from None
+    cache[w.name] = surf
+    return surf
 
 
 def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float | None = None,
@@ -935,12 +943,12 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
             for parity with the file) or "geodesic" (the true shortest path).
 
     Wrapping (Type III, exact mode; :func:`musculax.set_wrap_mode` switches
-    origin–insertion muscles to the learned mode): a muscle whose PathWrapSet
-    holds exactly one active WrapCylinder, WrapSphere or WrapEllipsoid (inactive
-    wrap objects are skipped, as OpenSim does) gets it as a
-    :class:`~musculax.model.MuscleWrap`; a muscle with any other wrap object, or
-    with several active wraps (OpenSim iterates those to a 0.5 mm tolerance),
-    keeps its straight path-point path and is listed as not applied.
+    origin–insertion muscles with one wrap to the learned mode): the active
+    WrapCylinders, WrapSpheres and WrapEllipsoids of a muscle's PathWrapSet
+    (inactive wrap objects are skipped, as OpenSim does) become its
+    :class:`~musculax.model.MuscleWrap` s, in order; several are iterated as
+    OpenSim iterates them (up to 8 passes, 0.5 mm). A muscle with any other wrap
+    object (torus) keeps its straight path-point path and is listed as not applied.
 
     Coordinates are OpenSim's (rad, m); ``model.coordinate_names`` is the
     CoordinateSet order minus coupled (dependent) coordinates, locked ones

@@ -46,8 +46,8 @@ class PointSet:
     ``mask`` (nm, n) bool, for path points only: the points that are part of the
     path now (active ones first, see :func:`path_points`); ``None`` otherwise.
     ``wrap``, for path points of models with wrapped muscles only: ``(surface, in_range)``,
-    the PointSet (nm, 4) of each muscle's surface-frame points (origin, origin + e_x,
-    + e_y, + e_z) and the (nm, n) bool PathWrap range in the same order as ``x``.
+    the PointSet (nm, 4W) of each muscle's surface-frame points (per wrap slot: origin,
+    origin + e_x, + e_y, + e_z) and the (nm, W, n) bool PathWrap ranges in the order of ``x``.
     """
 
     x: jax.Array
@@ -146,19 +146,26 @@ def _path_kinematics(model, kin: Kinematics):
     def take(a):
         return jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
 
-    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, take)), take(xd)
+    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, order)), take(xd)
 
 
-def _surface_frame_bodies(model):
-    return jnp.broadcast_to(model.wrap_body[:, None], model.wrap_frame.shape[:2])
+def _surface_frame_points(model):
+    """Bodies (nm, 4W) and body-fixed locations (nm, 4W, 3) of every wrap slot's 4 frame points."""
+    nm, W = model.wrap_body.shape
+    b = jnp.broadcast_to(model.wrap_body[:, :, None], (nm, W, 4)).reshape(nm, 4 * W)
+    return b, model.wrap_frame.reshape(nm, 4 * W, 3)
 
 
-def _surface_points(model, kin: Kinematics, take):
-    """``(surface frame PointSet (nm,4), PathWrap range (nm,P))`` for wrapped models, else ``None``."""
+def _surface_points(model, kin: Kinematics, order):
+    """``(surface frame PointSet (nm,4W), PathWrap ranges (nm,W,P))`` for wrapped models, else ``None``.
+
+    ``order`` (nm, P): the active-first permutation of the path points (None: model order)."""
     if "wrap" not in model.path_flags:
         return None
-    rng = model.wrap_range if take is None else take(model.wrap_range)
-    return body_points(kin, _surface_frame_bodies(model), model.wrap_frame), rng
+    rng = model.wrap_range
+    if order is not None:
+        rng = jnp.take_along_axis(rng, order[:, None, :], axis=2)
+    return body_points(kin, *_surface_frame_points(model)), rng
 
 
 def path_points(model, kin: Kinematics) -> PointSet:
@@ -264,8 +271,8 @@ def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless
         mp = fn(pts.mask, model.mp_alpha, pts, xd)
     if "wrap" in model.path_flags:
         # Type III rows: exact (autodiff of the library) or learned (METHOD §5.3 composition)
-        b = _surface_frame_bodies(model)
-        xd_s = spatial.point_velocity(kin.R[b], model.wrap_frame, kin.twist[b])
+        b, loc = _surface_frame_points(model)
+        xd_s = spatial.point_velocity(kin.R[b], loc, kin.twist[b])
         mp = wrapped_mass_points(model, kin, pts, xd, xd_s, mp, skip_massless)
     return mp
 

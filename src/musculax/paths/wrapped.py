@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,15 +46,16 @@ from ..wrapping.geometry import _segment_crosses, cylinder_path, midpoint_fracti
 
 
 # ----------------------------------------------------------- one wrapped segment
-def surface_path(kind, quadrant, method, a, b, dims, arc_segments=None):
+def surface_path(kind, quadrant, method, a, b, dims, arc_segments=None, single=True):
     """``(path, mandatory)`` of one segment ``a → b`` (surface coordinates, m) over a surface.
 
     ``dims`` (3,): cylinder (radius, length (inf: infinite), ·), sphere (radius, ·, ·),
     ellipsoid (semi-axes; ``arc_segments``: static cap of its polyline arc). ``mandatory``: the path wraps and the straight line
-    itself cuts the surface (OpenSim's "mandatoryWrap"), which decides the segment.
+    itself cuts the surface (OpenSim's "mandatoryWrap"), which decides the segment. ``single``
+    (static): the muscle has one wrap (OpenSim's cylinder then skips its tangent-point slide).
     """
     if kind == "cylinder":
-        path = cylinder_path(a, b, dims[0], quadrant=quadrant, length=dims[1], method=method)
+        path = cylinder_path(a, b, dims[0], quadrant=quadrant, length=dims[1], method=method, single=single)
         cuts = _segment_crosses(a[:2], b[:2], dims[0])[0]
     elif kind == "sphere":
         path = sphere_path(a, b, dims[0], quadrant=quadrant)
@@ -84,61 +86,181 @@ def _frame(F):
     return o, jnp.stack([F[1] - o, F[2] - o, F[3] - o], axis=1)
 
 
-def wrapped_geometry(kind, quadrant, method, Y, mask, in_range, dims, alpha, arc_segments=None):
-    """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
+#: OpenSim's GeometryPath: with two or more wraps, up to 8 passes until the length changes by < 0.5 mm
+MAX_PASSES = 8
+PASS_TOL = 5e-4  # m
 
-    Args:
-      kind, quadrant, method: static surface variant.
-      Y: (P+4, 3) m, active path points first (then padding), then the surface frame points.
-      mask: (P,) bool active points; in_range: (P,) bool points of the PathWrap range.
-      dims: (3,) surface size, arc_segments (static) (see :func:`surface_path`); alpha: (K,) fractions.
-    Returns:
-      ``L`` () m, segment lengths (P-1,) m (the wrapped one replaced by its wrapped length),
-      mass points (K, 3) m world.
+
+class _PathState(NamedTuple):
+    """The current path of one muscle as nodes: P path points, then two tangent points per wrap slot.
+
+    The order along the path is by ``key`` (path point j has key j; a wrap's tangent points get
+    keys between those of the segment they replace); absent nodes (inactive points, unwrapped
+    slots) have ``present`` False.
     """
-    P = mask.shape[0]
-    X = Y[:P]
-    o, Rs = _frame(Y[P:])
-    S = (X - o) @ Rs                                        # surface coordinates of every point
-    paths, mand = jax.vmap(lambda a, b: surface_path(kind, quadrant, method, a, b, dims, arc_segments))(S[:-1], S[1:])
-    straight, pos = _safe_len(X[1:] - X[:-1])
-    seg_ok = mask[1:] & pos
-    cand = mask[:-1] & mask[1:] & in_range[:-1] & in_range[1:] & paths.wrapped
+
+    pos: jax.Array      # (N, 3) m world
+    key: jax.Array      # (N,)
+    present: jax.Array  # (N,) bool
+    arc: jax.Array      # (W,) m wrapped arc length of each slot (0: not wrapped)
+    paths: tuple        # per slot: the surface path of the segment it wraps (surface coordinates)
+
+
+def _sorted(st):
+    order = jnp.argsort(jnp.where(st.present, st.key, jnp.inf))
+    rank = jnp.zeros_like(order).at[order].set(jnp.arange(order.shape[0]))
+    return order, rank
+
+
+def _segments_of(st, owner):
+    """Sorted order, rank, and the (N-1,) sorted segments: length, is-arc, owner slot, valid."""
+    order, rank = _sorted(st)
+    sp, pres, own = st.pos[order], st.present[order], owner[order]
+    valid = pres[:-1] & pres[1:]
+    d, _ = _safe_len(sp[1:] - sp[:-1])
+    is_arc = valid & (own[:-1] >= 0) & (own[:-1] == own[1:])
+    seg = jnp.where(valid, jnp.where(is_arc, st.arc[jnp.maximum(own[:-1], 0)], d), 0.0)
+    return order, rank, sp, seg, is_arc, own[:-1]
+
+
+def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, w, st):
+    """One wrap object's turn in a pass (OpenSim's applyWrapObjects): remove its tangent points, pick the
+    segment of its range to wrap (first mandatory one, else the smallest length change), insert the new
+    tangent points."""
+    N = st.pos.shape[0]
+    n1, n2 = P + 2 * w, P + 2 * w + 1
+    st = st._replace(present=st.present.at[n1].set(False).at[n2].set(False))
+    order, rank = _sorted(st)
+    sp, skey, pres, own = st.pos[order], jnp.where(st.present, st.key, jnp.inf)[order], st.present[order], owner[order]
+    r = in_range[w] & mask
+    has = jnp.any(r)
+    first, last = jnp.argmax(r), P - 1 - jnp.argmax(r[::-1])
+    k = jnp.arange(N - 1)
+    both_wrap = (own[:-1] >= 0) & (own[1:] >= 0)
+    same_obj = both_wrap & (sid[jnp.maximum(own[:-1], 0)] == sid[jnp.maximum(own[1:], 0)])
+    seg_ok = has & (k >= rank[first]) & (k < rank[last]) & pres[:-1] & pres[1:] & ~same_obj
+    o, Rs = frames[w]
+    S = (sp - o) @ Rs
+    paths, mand = jax.vmap(lambda a, b: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments,
+                                                     len(kinds) == 1))(S[:-1], S[1:])
+    straight, _ = _safe_len(sp[1:] - sp[:-1])
+    cand = seg_ok & paths.wrapped
     mand = cand & mand
     change = jnp.where(cand, paths.length - straight, jnp.inf)
     c = jnp.where(jnp.any(mand), jnp.argmax(mand), jnp.argmin(change))
     wraps = jnp.any(cand)
-    onehot = (jnp.arange(P - 1) == c) & wraps
-    seg = jnp.where(onehot, paths.length, jnp.where(seg_ok, straight, 0.0))
-    L = jnp.sum(seg)
-    # mass points: arc-length position s_k = α_k L, located segment by segment
-    cum = jnp.cumsum(seg)
-    start = cum - seg
-    s = alpha * L
-    j = jnp.clip(jnp.sum(cum[None, :] < s[:, None], -1), 0, P - 2)
-    lj = seg[j]
-    beta = jnp.where(lj > 0, (s - start[j]) / jnp.where(lj > 0, lj, 1.0), 0.0)
-    straight_pts = X[j] + beta[:, None] * (X[j + 1] - X[j])
     pc = jax.tree_util.tree_map(lambda v: v[c], paths)
-    local = jax.vmap(surface_point_at, (None, None, 0))(kind, pc, beta)
-    wrap_pts = o + local @ Rs.T
-    x = jnp.where(((j == c) & wraps)[:, None], wrap_pts, straight_pts)
-    return L, seg, x
+    ka, kb = skey[c], skey[c + 1]
+    t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
+    inf = jnp.inf
+    return _PathState(
+        pos=st.pos.at[n1].set(t1).at[n2].set(t2),
+        key=st.key.at[n1].set(jnp.where(wraps, ka + (kb - ka) / 3.0, inf))
+                  .at[n2].set(jnp.where(wraps, ka + 2.0 * (kb - ka) / 3.0, inf)),
+        present=st.present.at[n1].set(wraps).at[n2].set(wraps),
+        arc=st.arc.at[w].set(jnp.where(wraps, pc.arc, 0.0)),
+        paths=st.paths[:w] + (pc,) + st.paths[w + 1:])
+
+
+def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None):
+    """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
+
+    OpenSim 4.6's GeometryPath: each wrap object in PathWrapSet order, on the current path (active path
+    points and the other wraps' tangent points); one pass for a single wrap, else up to
+    :data:`MAX_PASSES` until the length changes by less than :data:`PASS_TOL` (later passes then
+    keep the path). With several wraps OpenSim's cylinders slide their tangent points
+    (``singleWrap`` false, :func:`musculax.wrapping.geometry._spiral_adjust`); that is decided here by
+    W > 1 (OpenSim counts inactive PathWraps too). Not reproduced: OpenSim's swap of the first two
+    wraps when the first does not wrap and the second has a point inside its surface.
+
+    Args:
+      kinds, quads, method: static surface variant per wrap slot (W = len(kinds)).
+      Y: (P+4W, 3) m, active path points first (then padding), then each slot's surface frame points.
+      mask: (P,) bool active points; in_range: (W, P) bool points of each PathWrap range.
+      dims: (W, 3) surface sizes, sid: (W,) int surface identities, arc_segments (static) (see
+      :func:`surface_path`); alpha: (K,) fractions.
+    Returns:
+      ``L`` () m, segment lengths (P-1,) m between consecutive active points (wrapped ones
+      include their wraps), mass points (K, 3) m world.
+    """
+    P, W = mask.shape[0], len(kinds)
+    X = Y[:P]
+    frames = [_frame(Y[P + 4 * w:P + 4 * w + 4]) for w in range(W)]
+    owner = jnp.asarray(np.concatenate([np.full(P, -1), np.repeat(np.arange(W), 2)]))
+    blank = tuple(jax.tree_util.tree_map(
+        lambda s: jnp.zeros(s.shape, s.dtype),
+        jax.eval_shape(lambda a, b: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments, W == 1)[0],
+                       X[0], X[1])) for w in range(W))
+    st = _PathState(pos=jnp.concatenate([X, jnp.zeros((2 * W, 3))]),
+                    key=jnp.concatenate([jnp.arange(P, dtype=jnp.float64), jnp.full(2 * W, jnp.inf)]),
+                    present=jnp.concatenate([mask, jnp.zeros(2 * W, bool)]),
+                    arc=jnp.zeros(W), paths=blank)
+    args = (kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P)
+
+    def one_pass(s):
+        for w in range(W):
+            s = _wrap_slot(*args, w, s)
+        return s
+
+    if W == 1:
+        st = one_pass(st)
+    else:
+        def body(carry, _):
+            s, last, done = carry
+            new = one_pass(s)
+            Ln = jnp.sum(_segments_of(new, owner)[3])
+            s = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s, new)
+            return (s, jnp.where(done, last, Ln), done | (jnp.abs(Ln - last) < PASS_TOL)), None
+
+        (st, _, _), _ = jax.lax.scan(body, (st, jnp.asarray(jnp.inf), jnp.asarray(False)), None, length=MAX_PASSES)
+
+    order, rank, sp, seg, is_arc, own = _segments_of(st, owner)
+    L = jnp.sum(seg)
+    cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)])
+    # per original segment (active point i → i+1): the sorted segments between their nodes
+    ri = rank[:P]
+    seg_orig = jnp.where(mask[1:], cum[ri[1:]] - cum[ri[:-1]], 0.0)
+    # mass points: arc-length position s_k = α_k L, located on the sorted segments
+    s = alpha * L
+    j = jnp.clip(jnp.sum(cum[None, 1:] < s[:, None], -1), 0, seg.shape[0] - 1)
+    lj = seg[j]
+    beta = jnp.where(lj > 0, (s - cum[j]) / jnp.where(lj > 0, lj, 1.0), 0.0)
+    x = sp[j] + beta[:, None] * (sp[j + 1] - sp[j])
+    for w in range(W):
+        pc = st.paths[w]
+        o, Rs = frames[w]
+        # fraction of the slot's whole surface path (straight, arc, straight) at arc fraction beta
+        gam = jnp.where(pc.length > 0, (pc.l1 + beta * pc.arc) / jnp.where(pc.length > 0, pc.length, 1.0), 0.0)
+        local = jax.vmap(surface_point_at, (None, None, 0))(kinds[w], pc, gam)
+        x = jnp.where((is_arc[j] & (own[j] == w))[:, None], o + local @ Rs.T, x)
+    return L, seg_orig, x
 
 
 # ------------------------------------------------------------------- groups
 def _groups(model, mode=None):
-    """Static ``(kind, quadrant, mode, muscle index array)`` per wrap group (optionally one mode)."""
+    """Static ``(kinds, quadrants, mode, muscle index array)`` per wrap group (optionally one mode)."""
     return [(k, q, md, np.asarray(ix)) for k, q, md, ix in model.wrap_groups if mode in (None, md)]
 
 
-def _inputs(model, pts, ix):
-    """Gathered ``Y`` (n,P+4,3), its Jacobian (n,P+4,3,nq) and bias, mask, range for muscles ``ix``."""
+def _inputs(model, pts, ix, W):
+    """Gathered ``Y`` (n,P+4W,3), its Jacobian (n,P+4W,3,nq) and bias, mask, ranges (n,W,P) of muscles ``ix``
+    (the group's first ``W`` wrap slots)."""
     surf, in_range = pts.wrap
-    Y = jnp.concatenate([pts.x[ix], surf.x[ix]], 1)
-    JY = jnp.concatenate([pts.jac[ix], surf.jac[ix]], 1)
-    bY = jnp.concatenate([pts.bias[ix], surf.bias[ix]], 1)
-    return Y, JY, bY, pts.mask[ix], in_range[ix]
+    F = 4 * W
+    Y = jnp.concatenate([pts.x[ix], surf.x[ix, :F]], 1)
+    JY = jnp.concatenate([pts.jac[ix], surf.jac[ix, :F]], 1)
+    bY = jnp.concatenate([pts.bias[ix], surf.bias[ix, :F]], 1)
+    return Y, JY, bY, pts.mask[ix], in_range[ix, :W]
+
+
+def _geometry(model, kinds, quads, ix):
+    """``g(Y, mask, in_range, dims, sid, alpha)`` of :func:`wrapped_geometry` for a group, with its sizes."""
+    W = len(kinds)
+
+    def g(Y, m, r, d, sid, a):
+        return wrapped_geometry(kinds, quads, model.wrap_method, Y, m, r, d, sid, a, model.wrap_arc_segments)
+
+    return g, model.wrap_dims[ix, :W], model.wrap_surface_id[ix, :W]
 
 
 def wrapped_lengths(model, pts, L, JL, seg=None):
@@ -147,48 +269,48 @@ def wrapped_lengths(model, pts, L, JL, seg=None):
     Both modes: the library's length. ``J_Lq = ∂L/∂Y · J_Y`` by forward-mode
     autodiff; ``JL=None`` skips it (positions only).
     """
-    for kind, quad, _, ix in _groups(model):
-        Y, JY, _, mask, rng = _inputs(model, pts, ix)
+    for kinds, quads, _, ix in _groups(model):
+        Y, JY, _, mask, rng = _inputs(model, pts, ix, len(kinds))
+        g, dims, sid = _geometry(model, kinds, quads, ix)
 
-        def one(Yi, mi, ri, di):
-            f = lambda yy: wrapped_geometry(kind, quad, model.wrap_method, yy, mi, ri, di,  # noqa: E731
-                                            model.mp_alpha[0, :1], model.wrap_arc_segments)[:2]
-            Li, si = f(Yi)
+        def one(Yi, mi, ri, di, si):
+            f = lambda yy: g(yy, mi, ri, di, si, model.mp_alpha[0, :1])[:2]  # noqa: E731
+            Li, sg = f(Yi)
             if JL is None:
-                return Li, si, None
-            return Li, si, jax.jacfwd(lambda yy: f(yy)[0])(Yi)      # ∂L/∂Y (P+4,3)
+                return Li, sg, None
+            return Li, sg, jax.jacfwd(lambda yy: f(yy)[0])(Yi)      # ∂L/∂Y (P+4W,3)
 
-        Li, si, g = jax.vmap(one)(Y, mask, rng, model.wrap_dims[ix])
+        Li, si, gr = jax.vmap(one)(Y, mask, rng, dims, sid)
         L = L.at[ix].set(Li)
         if JL is not None:
-            JL = JL.at[ix].set(jnp.einsum("npa,npaq->nq", g, JY))
+            JL = JL.at[ix].set(jnp.einsum("npa,npaq->nq", gr, JY))
         if seg is not None:
             seg = seg.at[ix].set(si)
     return (L, JL) if seg is None else (L, JL, seg)
 
 
-def _exact_positions(model, pts, kind, quad, ix):
-    Y, _, _, mask, rng = _inputs(model, pts, ix)
-    return jax.vmap(lambda Yi, mi, ri, di, a: wrapped_geometry(kind, quad, model.wrap_method, Yi, mi, ri, di, a,
-                                                                    model.wrap_arc_segments)[2])(
-        Y, mask, rng, model.wrap_dims[ix], model.mp_alpha[ix])
+def _exact_positions(model, pts, kinds, quads, ix):
+    Y, _, _, mask, rng = _inputs(model, pts, ix, len(kinds))
+    g, dims, sid = _geometry(model, kinds, quads, ix)
+    return jax.vmap(lambda *a: g(*a)[2])(Y, mask, rng, dims, sid, model.mp_alpha[ix])
 
 
-def _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix):
+def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix):
     """Exact-mode ``(x, J_kq, J̇_kq q̇)`` (n, K, …) of muscles ``ix``."""
-    Y, JY, bY, mask, rng = _inputs(model, pts, ix)
-    Yd = jnp.concatenate([Yd_paths[ix], Yd_surf[ix]], 1)
+    W = len(kinds)
+    Y, JY, bY, mask, rng = _inputs(model, pts, ix, W)
+    Yd = jnp.concatenate([Yd_paths[ix], Yd_surf[ix, :4 * W]], 1)
+    geo, dims, sid = _geometry(model, kinds, quads, ix)
 
-    def one(Yi, JYi, bYi, Ydi, mi, ri, di, a):
-        g = lambda yy: wrapped_geometry(kind, quad, model.wrap_method, yy, mi, ri, di, a,  # noqa: E731
-                                        model.wrap_arc_segments)[2]
+    def one(Yi, JYi, bYi, Ydi, mi, ri, di, si, a):
+        g = lambda yy: geo(yy, mi, ri, di, si, a)[2]              # noqa: E731
         xk = g(Yi)
-        G = jax.jacfwd(g)(Yi)                                    # (K,3,P+4,3)
+        G = jax.jacfwd(g)(Yi)                                    # (K,3,P+4W,3)
         vel = lambda yy: jax.jvp(g, (yy,), (Ydi,))[1]             # noqa: E731
         curv = jax.jvp(vel, (Yi,), (Ydi,))[1]                    # g''[Ẏ, Ẏ]
         return xk, jnp.einsum("kcpa,paq->kcq", G, JYi), curv + jnp.einsum("kcpa,pa->kc", G, bYi)
 
-    return jax.vmap(one)(Y, JY, bY, Yd, mask, rng, model.wrap_dims[ix], model.mp_alpha[ix])
+    return jax.vmap(one)(Y, JY, bY, Yd, mask, rng, dims, sid, model.mp_alpha[ix])
 
 
 # ------------------------------------------------------------------ learned
@@ -255,9 +377,9 @@ class WrapRangeWarning(UserWarning):
 
 def _learned_inputs(model, kin, pts, ix):
     """Surface pose, body-B quantities and surface-frame end points of learned muscles ``ix``."""
-    B = model.wrap_body[ix]
+    B = model.wrap_body[ix, 0]
     RB, pB, twB = kin.R[B], kin.p[B], kin.twist[B]
-    F = model.wrap_frame[ix]
+    F = model.wrap_frame[ix, 0]
     c0, Roff = jax.vmap(_frame)(F)
     R = RB @ Roff                                                   # (n,3,3) surface → world
     p = pB + spatial.matvec(RB, c0)                                 # (n,3)
@@ -266,6 +388,11 @@ def _learned_inputs(model, kin, pts, ix):
     so = spatial.matvec(jnp.swapaxes(R, -1, -2), xo - p)
     si = spatial.matvec(jnp.swapaxes(R, -1, -2), xi - p)
     return B, R, p, w, so, si
+
+
+def _net_size(model, kind, ix):
+    """The network's size input of muscles ``ix``: radius (n,), or the ellipsoid's semi-axes (n, 3)."""
+    return model.wrap_dims[ix, 0] if kind == "ellipsoid" else model.wrap_dims[ix, 0, 0]
 
 
 def _body_point_world(kin, B, y):
@@ -301,7 +428,7 @@ def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=
     """
     net = model.wrap_nets[kind]
     B, R, p, w, so, si = _learned_inputs(model, kin, pts, ix)
-    r = model.wrap_dims[ix, 0]
+    r = _net_size(model, kind, ix)
     jo, ji = pts.jac[ix, 0], pts.jac[ix, 1]
     bo, bi = pts.bias[ix, 0], pts.bias[ix, 1]
     Jend, bend, vend = _body_point_world(kin, B, pts.x[ix, :2])
@@ -332,7 +459,7 @@ def learned_positions(model, kin, pts, kind, ix):
     """Learned-mode mass-point positions (n, K, 3) m of muscles ``ix`` and the out-of-range mask (n,)."""
     net = model.wrap_nets[kind]
     _, R, p, _, so, si = _learned_inputs(model, kin, pts, ix)
-    r = model.wrap_dims[ix, 0]
+    r = _net_size(model, kind, ix)
     N = jax.vmap(_net.apply, (None, 0, 0, 0))(net, so, si, r)
     mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
     tick = _report(model, kind, ix, mask, so, si, r)
@@ -349,14 +476,14 @@ def _pad_K(a, K):
 def wrapped_positions(model, kin, pts, x):
     """Replace the rows of wrapped muscles in mass-point positions ``x`` (nm,K,3)."""
     K = x.shape[1]
-    for kind, quad, mode, ix in _groups(model):
+    for kinds, quads, mode, ix in _groups(model):
         if mode == "learned":
-            xi, mask = learned_positions(model, kin, pts, kind, ix)
+            xi, mask = learned_positions(model, kin, pts, kinds[0], ix)
             xi = _pad_K(xi, K)
             if model.wrap_out_of_range == "fallback":
-                xi = jnp.where(mask[:, None, None], _exact_positions(model, pts, kind, quad, ix), xi)
+                xi = jnp.where(mask[:, None, None], _exact_positions(model, pts, kinds, quads, ix), xi)
         else:
-            xi = _exact_positions(model, pts, kind, quad, ix)
+            xi = _exact_positions(model, pts, kinds, quads, ix)
         x = x.at[ix].set(xi)
     return x
 
@@ -371,7 +498,7 @@ def wrapped_mass_points(model, kin, pts, Yd_paths, Yd_surf, mp, skip_massless=Fa
     """
     x, jac, bias = mp.x, mp.jac, mp.bias
     K = x.shape[1]
-    for kind, quad, mode, ix in _groups(model):
+    for kinds, quads, mode, ix in _groups(model):
         if skip_massless:
             ix = np.asarray([i for i in ix if i not in model.wrap_massless], int)
             if ix.size == 0:
@@ -379,14 +506,14 @@ def wrapped_mass_points(model, kin, pts, Yd_paths, Yd_surf, mp, skip_massless=Fa
         if mode == "learned":
             abl = dict(eq24="eq24" in model.wrap_ablation, curvature="curvature" not in model.wrap_ablation)
             abl.update(ablation)
-            xl, jl, bl, mask = learned_mass_points(model, kin, pts, Yd_paths, kind, ix, **abl)
+            xl, jl, bl, mask = learned_mass_points(model, kin, pts, Yd_paths, kinds[0], ix, **abl)
             xi, ji, bi = _pad_K(xl, K), _pad_K(jl, K), _pad_K(bl, K)
             if model.wrap_out_of_range == "fallback":
-                xe, je, be = _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix)
+                xe, je, be = _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix)
                 sel = lambda e, lv: jnp.where(mask.reshape((-1,) + (1,) * (e.ndim - 1)), e, lv)  # noqa: E731
                 xi, ji, bi = sel(xe, xi), sel(je, ji), sel(be, bi)
         else:
-            xi, ji, bi = _exact_points(model, pts, Yd_paths, Yd_surf, kind, quad, ix)
+            xi, ji, bi = _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix)
         x, jac, bias = x.at[ix].set(xi), jac.at[ix].set(ji), bias.at[ix].set(bi)
     return type(mp)(x, jac, bias)
 
@@ -404,7 +531,7 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
         library for those states; costs the exact mode's work too) or "ignore".
 
     The learned mode needs the paper's Type III muscle: origin and insertion only (no
-    path points), K mass points at the midpoint fractions with K the network's.
+    path points), one wrap, K mass points at the midpoint fractions with K the network's.
     Raises :class:`~musculax.ModelError` naming the muscle otherwise.
     """
     from ..model import OUT_OF_RANGE_POLICIES, WRAP_MODES  # noqa: PLC0415
@@ -424,10 +551,14 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
     nets = dict(model.wrap_nets)
     mask, alpha, wmass = (np.asarray(a) for a in (model.path_mask, model.mp_alpha, model.mp_mass))
     groups = {}
-    for kind, quad, md, ix in model.wrap_groups:
+    for kinds, quads, md, ix in model.wrap_groups:
         for i in ix:
             new = mode if i in sel else md
             if new == "learned" and md != "learned":
+                if len(kinds) > 1:
+                    raise ModelError(f"muscle {names[i]!r}: the learned wrap mode handles one wrap per muscle, "
+                                     f"this one has {len(kinds)} ({', '.join(kinds)}); use mode 'exact'")
+                kind, quad = kinds[0], quads[0]
                 if kind not in nets:
                     if networks is not None and kind in networks:
                         nets[kind] = networks[kind]
@@ -439,7 +570,7 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
                     raise ModelError(f"muscle {names[i]!r}: the wrapping networks are trained without a quadrant "
                                      f"constraint, this {kind} has quadrant {quad!r}; use mode 'exact'")
                 _check_learnable(names[i], kind, nets[kind], mask[i], alpha[i], wmass[i])
-            groups.setdefault((kind, quad, new), []).append(int(i))
+            groups.setdefault((kinds, quads, new), []).append(int(i))
     if networks:
         nets.update(networks)
     return dataclasses.replace(model, wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(groups.items())),

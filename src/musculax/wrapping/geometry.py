@@ -60,6 +60,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 TWO_PI = 2.0 * jnp.pi
 _TINY = 1e-30
@@ -241,7 +242,64 @@ def _opensim_cyl_tangents(o, i, r, sigma, far, long_wrap, constrained):
     return t1, t2, th_r1, dth
 
 
-def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, method="geodesic"):
+#: OpenSim WrapCylinder's tangent-point adjustment (paths with several PathWraps): restarts, tolerance
+_ADJUST_ITERATIONS = 100
+_TANGENCY = 0.1 * np.pi / 180.0      # rad
+_SPIRAL_SEGMENT = 0.002              # m, OpenSim's wrap polyline segment length
+
+
+def _spiral_adjust(o, i, t1, t2, r, long_wrap):
+    """OpenSim 4.6's tangent-point slide on a cylinder when the path has several PathWraps.
+
+    With more than one PathWrap (OpenSim's ``singleWrap`` false), WrapCylinder samples its helix
+    in ⌊arc / 2 mm⌋ pieces and, while the line end → tangent point and the first helix piece
+    differ in slope by more than 0.1°, slides each tangent point along the axis by 1.5× the step
+    to where the line end → helix point passes the tangent point's axial line, and restarts (at
+    most 100 times). Returns the slid ``(t1, t2)`` (3,) and the helix length, m. Our
+    restatement, in the cylinder frame (axis z through the origin).
+    """
+    rad1 = jnp.stack([t1[0], t1[1], 0.0]) / r
+    rad2 = jnp.stack([t2[0], t2[1], 0.0]) / r
+    th = jnp.arccos(jnp.clip(jnp.sum(rad1 * rad2) / (_safe_norm(rad1) * _safe_norm(rad2)), -1.0, 1.0))
+    th = jnp.where(long_wrap, TWO_PI - th, th)
+    sense = jnp.where(long_wrap, -1.0, 1.0)
+    ax = _safe_unit(jnp.cross(rad1, rad2), jnp.array([0.0, 0.0, 1.0]))
+    perp = jnp.cross(ax, rad1)
+
+    def spiral(z1, z2, t):
+        phi = sense * t * th
+        return r * (jnp.cos(phi) * rad1 + jnp.sin(phi) * perp) + jnp.array([0.0, 0.0, 1.0]) * (z1 + t * (z2 - z1))
+
+    def slide(p, tp, w):
+        # slope mismatch of p → tp against tp → w, and the axial level where p → w passes tp's line
+        a_ = jnp.arccos(jnp.clip(_safe_unit(tp - p, jnp.zeros(3))[2], -1.0, 1.0))
+        b_ = jnp.arccos(jnp.clip(_safe_unit(w - tp, jnp.zeros(3))[2], -1.0, 1.0))
+        d = w - p
+        dxy = jnp.sum(d[:2] * d[:2])
+        sstar = jnp.sum((tp[:2] - p[:2]) * d[:2]) / jnp.where(dxy > _TINY, dxy, 1.0)
+        zstar = p[2] + sstar * d[2]
+        ok = (jnp.abs(a_ - b_) > _TANGENCY) & (dxy > _TINY) & (jnp.abs(w[2] - p[2]) > _TINY)
+        return ok, jnp.where(ok, tp[2] + 1.5 * (zstar - tp[2]), tp[2])
+
+    def body(_, c):
+        z1, z2, n_it, done, Lw = c
+        L_now = jnp.sqrt((r * th) ** 2 + (z2 - z1) ** 2)
+        n_seg = jnp.maximum(jnp.floor(L_now / _SPIRAL_SEGMENT), 1.0)
+        tt = 1.0 / n_seg
+        p1 = jnp.stack([t1[0], t1[1], z1])
+        p2 = jnp.stack([t2[0], t2[1], z2])
+        ok1, z1n = slide(o, p1, spiral(z1, z2, tt))
+        ok2, z2n = slide(i, p2, spiral(z1, z2, 1.0 - tt))
+        redo = ~done & (n_seg >= 2.0) & (n_it < _ADJUST_ITERATIONS) & (ok1 | ok2)
+        return (jnp.where(redo, z1n, z1), jnp.where(redo, z2n, z2), n_it + redo.astype(n_it.dtype),
+                done | ~redo, jnp.where(done, Lw, L_now))
+
+    init = (t1[2], t2[2], jnp.zeros((), jnp.int32), jnp.array(False), jnp.zeros(()))
+    z1, z2, _, _, Lw = jax.lax.fori_loop(0, _ADJUST_ITERATIONS + 1, body, init)
+    return jnp.stack([t1[0], t1[1], z1]), jnp.stack([t2[0], t2[1], z2]), Lw
+
+
+def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, method="geodesic", single=True):
     """Wrapped path over a cylinder (axis z of the surface frame), METHOD §5.3.
 
     Args:
@@ -250,6 +308,8 @@ def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, met
       quadrant: OpenSim side constraint ("all", "+x", "-x", "+y", "-y").
       length: OpenSim's cylinder length (m) for its finite-length rule, or None (infinite).
       method: "geodesic" (true shortest path) or "opensim" (OpenSim 4.6's construction).
+      single: "opensim" only: the muscle has one PathWrap (OpenSim's ``singleWrap``); with
+        several, OpenSim slides the tangent points (:func:`_spiral_adjust`).
     Returns:
       :class:`WrapPath` (no batch dims; use ``jax.vmap``).
     """
@@ -296,6 +356,10 @@ def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, met
     if length is not None:
         half = 0.5 * length
         wraps = wraps & ~((jnp.abs(h1) > half) & (jnp.abs(h2) > half))
+    if method == "opensim" and not single:
+        t1, t2, arc = _spiral_adjust(o_s, i_s, t1, t2, r_s, long_wrap)
+        h1, h2 = t1[2], t2[2]
+        l1, l2 = _safe_norm(t1 - o_s), _safe_norm(i_s - t2)
     ex, ey = jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0])
     return _assemble(o, i, wraps, t1, t2, l1, arc, l2, r, th1, dth, h1, h2, ex, ey, ez)
 

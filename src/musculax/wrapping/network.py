@@ -48,7 +48,21 @@ as in the paper (plus the same five wrap features and residual in radii, so
 that only the invariance differs), kept for the comparison in
 docs/EXPERIMENTS.md.
 
-Width 64 (default). The map has 6 effective inputs (7 for the sphere) and 30
+Ellipsoid (OpenSim's WrapEllipsoid, :mod:`.ellipsoid`). The size is the
+semi-axes ``a = (a_x, a_y, a_z)``, the only symmetry used is scaling (no
+shift, ``c = 0``), ``λ = sqrt(|x_o|² + |x_i|² + |a|²/3)`` (the sphere's λ when
+the axes are equal). The map ``x → x/a`` turns the ellipsoid into the unit
+sphere and the straight line cuts the ellipsoid iff it cuts that sphere, so
+the radii of the sphere become semi-axes: features (29): ``x_o/λ``, ``x_i/λ``,
+``a/λ``, ``1 + ¼ log(a/λ)``, the squashed ``u = x/a`` of both ends, the
+sphere's five wrap features of ``(u_o, u_i)`` with unit radius, and six that
+locate OpenSim's wrapping plane (:func:`_plane_features`); the residual is
+``Δ_k = a ⊙ MLP_k`` (per axis, in semi-axis units) and so is the loss.
+The paths themselves scale exactly too, except for OpenSim's polyline arc,
+whose ``⌊chord / 1 mm⌋`` segments are counted in metres (≲1e-5 m after
+rescaling, median 2e-8 m) — far below the network's error.
+
+Width 64 (default). The map has 6 effective inputs (7 for the sphere, 8 for the ellipsoid) and 30
 outputs; 64 units × 6 layers is ≈ 20 k parameters (≈ 160 kB as float64, well
 under the 1 MB shipping limit), trainable to the accuracy reported in
 docs/EXPERIMENTS.md in minutes on 2 CPU cores, while one evaluation with its
@@ -66,6 +80,8 @@ import dataclasses
 import hashlib
 import io
 import json
+import os
+import secrets
 import zipfile
 from importlib import resources
 from typing import NamedTuple
@@ -76,7 +92,7 @@ import numpy as np
 
 from .geometry import midpoint_fractions
 
-SURFACES = ("cylinder", "sphere")
+SURFACES = ("cylinder", "sphere", "ellipsoid")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +120,8 @@ class NetConfig:
 
     @property
     def n_in(self) -> int:
+        if self.surface == "ellipsoid":
+            return 29 if self.invariant else 20
         return 19 if self.invariant else 12
 
 
@@ -145,7 +163,12 @@ def _mlp(params, h):
 
 
 def _canonical(config: NetConfig, o, i, r):
-    """Features (n_in,), scale λ (), axial shift c () — see the module docstring."""
+    """Features (n_in,), scale λ (), axial shift c () — see the module docstring.
+
+    ``r``: () radius, or (3,) semi-axes for the ellipsoid, m.
+    """
+    if config.surface == "ellipsoid":
+        return _canonical_ellipsoid(config, o, i, r)
     if not config.invariant:
         lo, hi = config.radius_range
         feats = jnp.concatenate([o, i, jnp.atleast_1d((2.0 * r - lo - hi) / (hi - lo)),
@@ -162,6 +185,39 @@ def _canonical(config: NetConfig, o, i, r):
     feats = jnp.concatenate([o_c / lam, i_c / lam, jnp.stack([rt, 1.0 + 0.25 * jnp.log(rt)]), sq(u_o), sq(u_i),
                              _wrap_features(config.surface, o_c, i_c, r)])
     return feats, lam, c
+
+
+def _canonical_ellipsoid(config: NetConfig, o, i, a):
+    """Ellipsoid features (29 invariant / 20 plain), λ, c = 0; ``a`` (3,) semi-axes, m."""
+    u_o, u_i = o / a, i / a          # the frame where the ellipsoid is the unit sphere
+    sq = lambda u: u / jnp.sqrt(1.0 + jnp.sum(u * u))  # noqa: E731
+    plane = jnp.concatenate([_wrap_features("sphere", u_o, u_i, jnp.ones(())), _plane_features(u_o, u_i, a)])
+    if not config.invariant:
+        lo, hi = config.radius_range
+        return jnp.concatenate([o, i, (2.0 * a - lo - hi) / (hi - lo), plane]), jnp.ones(()), jnp.zeros(())
+    lam = jnp.sqrt(jnp.sum(o * o) + jnp.sum(i * i) + jnp.sum(a * a) / 3.0)
+    at = a / lam
+    feats = jnp.concatenate([o / lam, i / lam, at, 1.0 + 0.25 * jnp.log(at), sq(u_o), sq(u_i), plane])
+    return feats, lam, jnp.zeros(())
+
+
+def _plane_features(u_o, u_i, a):
+    """Where OpenSim's wrapping plane goes (6 numbers, scale-free): see :mod:`.ellipsoid` step 3.
+
+    OpenSim's plane passes through o, i and a surface point ``c1`` above the
+    chord the segment cuts from the ellipsoid. In the sphere frame ``u = x/a``
+    the chord's midpoint is the line's closest point to the centre, ``m``
+    (``+1`` in the denominator keeps it smooth for coincident ends), given
+    squashed, ``m/sqrt(1 + |m|²)``; and the direction of the surface normal at
+    the radial projection of the midpoint, ``∝ m/a`` in the real frame (the
+    fan technique's mean direction from the chord to the surface). In a
+    15 000-step trial these cut the mean wrapped error from 0.081 to 0.061 semi-axes.
+    """
+    d = u_i - u_o
+    m = u_o + (-jnp.sum(u_o * d) / (jnp.sum(d * d) + 1.0)) * d
+    g = m / (a / jnp.max(a))                    # ∝ the surface normal; a/max(a) keeps it scale-free
+    n = g / jnp.sqrt(jnp.sum(g * g) + 1e-6)
+    return jnp.concatenate([m / jnp.sqrt(1.0 + jnp.sum(m * m)), n])
 
 
 def _wrap_features(surface, o, i, r):
@@ -196,7 +252,8 @@ def apply(net: WrapNet, origin, insertion, radius):
 
     Args:
       origin, insertion: (3,) surface coordinates, m.
-      radius: () surface size (cylinder / sphere radius), m; must be > 0.
+      radius: surface size, m, > 0: () cylinder / sphere radius, or (3,)
+        ellipsoid semi-axes ``(a_x, a_y, a_z)``.
     Use ``jax.vmap`` for batches.
     """
     cfg = net.config
@@ -208,6 +265,7 @@ def apply(net: WrapNet, origin, insertion, radius):
     o_t, i_t = feats[:3], feats[3:6]        # canonical end points (raw ones when not invariant)
     straight = (1.0 - alpha) * o_t + alpha * i_t
     # the wrapped path deviates from the straight line by at most ~2r: predict the residual in radii
+    # (ellipsoid: per axis, in semi-axes — r is (3,) and broadcasts over the (K, 3) output)
     scale = r / lam if cfg.invariant else r
     x_t = straight + scale * _mlp(net.params, feats).reshape(cfg.K, 3)
     return lam * x_t + jnp.stack([0.0, 0.0, c])
@@ -234,7 +292,8 @@ def derivatives(net: WrapNet, origin, insertion, radius, origin_rate, insertion_
     """``N``, ``∂N/∂x_o``, ``∂N/∂x_i``, ``ˢẋ_k`` and ``d/dt(∂N/∂x)`` contracted with the rates, exactly.
 
     Args:
-      origin, insertion: (3,) surface coordinates, m. radius: () m (constant in time).
+      origin, insertion: (3,) surface coordinates, m. radius: () m, or (3,) ellipsoid semi-axes, m
+        (constant in time).
       origin_rate, insertion_rate: (3,) ``ˢẋ_o``, ``ˢẋ_i``, m/s.
     The Jacobian is ``jax.jacfwd`` of :func:`apply`; its time derivative is the
     ``jax.jvp`` of that Jacobian along ``(ẋ_o, ẋ_i)``, so both are exact to rounding.
@@ -258,14 +317,15 @@ class RangeCheck(NamedTuple):
     """Which inputs leave the training box (batch dims lead; all boolean unless noted).
 
     ``origin_out``, ``insertion_out``: (..., 3) per coordinate outside the raw box.
-    ``radius_out``: (...) radius outside ``radius_range``.
+    ``radius_out``: (...) radius outside ``radius_range``; ellipsoid: (..., 3) per semi-axis.
     ``outside``: (...) any of the above (the raw box of supplement §3).
     ``covered``: (...) the network is still valid by exact symmetry: an invariant
     network sees a scaled (and, for a cylinder, axially shifted) copy that lies
     in the box. Always False for a non-invariant network.
     ``mask``: (...) ``outside & ~covered`` — the inputs the runtime must warn about.
     ``ratio``: (...) ``r / m``, with ``m`` the largest |coordinate| after the shift
-    (the only quantity that matters for an invariant network), dimensionless.
+    (the only quantity that matters for an invariant network, with, for the
+    ellipsoid, ``min(a)`` for ``r`` and the aspect ``max(a)/min(a)``), dimensionless.
     """
 
     origin_out: jax.Array
@@ -281,13 +341,17 @@ def check_range(config: NetConfig, origin, insertion, radius) -> RangeCheck:
     """Detect inputs outside the network's training box (supplement §3); jit/vmap-friendly.
 
     Args:
-      origin, insertion: (..., 3) surface coordinates, m. radius: (...) m.
+      origin, insertion: (..., 3) surface coordinates, m. radius: (...) m, or
+        (..., 3) ellipsoid semi-axes, m (batch dimensions lead).
 
     Coverage of an invariant network: with the boxes symmetric, ``[−b, b]³`` and
     radius ``[r_lo, r_hi]``, a copy ``s (x − c e_z)`` lies in the box for some
     ``s > 0`` iff ``r_lo/b ≤ r/m`` (take ``s = min(b/m, r_hi/r)``), ``m`` the
     largest |coordinate| of the shifted points (the shift ``c = (z_o + z_i)/2``
-    minimises it). Asymmetric boxes: only the raw test is made.
+    minimises it). Ellipsoid (no shift): every ``s a_k`` must lie in
+    ``[r_lo, r_hi]``, i.e. ``s ∈ [r_lo/min a, r_hi/max a]``, and ``s m ≤ b``; such an
+    ``s`` exists iff ``max a / min a ≤ r_hi/r_lo`` and ``r_lo/b ≤ min a / m``
+    (take ``s = r_lo/min a``). Asymmetric boxes: only the raw test is made.
     """
     cfg = config
     o = jnp.asarray(origin, jnp.float64)
@@ -297,12 +361,22 @@ def check_range(config: NetConfig, origin, insertion, radius) -> RangeCheck:
     o_out = (o < olo) | (o > ohi)
     i_out = (i < ilo) | (i > ihi)
     r_out = (r < rlo) | (r > rhi)
+    symmetric = (-olo == ohi) and (-ilo == ihi) and (ohi == ihi)
+    if cfg.surface == "ellipsoid":
+        outside = jnp.any(o_out, -1) | jnp.any(i_out, -1) | jnp.any(r_out, -1)
+        m = jnp.maximum(jnp.max(jnp.abs(o), -1), jnp.max(jnp.abs(i), -1))
+        a_min, a_max = jnp.min(r, -1), jnp.max(r, -1)
+        ratio = a_min / jnp.maximum(m, 1e-300)
+        if cfg.invariant and symmetric:
+            covered = (ratio >= rlo / ohi) & (a_max * rlo <= rhi * a_min) & (a_min > 0.0)
+        else:
+            covered = jnp.zeros_like(outside)
+        return RangeCheck(o_out, i_out, r_out, outside, covered, outside & ~covered, ratio)
     outside = jnp.any(o_out, -1) | jnp.any(i_out, -1) | r_out
     c = 0.5 * (o[..., 2] + i[..., 2]) if cfg.surface == "cylinder" else jnp.zeros_like(r)
     shift = jnp.stack([jnp.zeros_like(c), jnp.zeros_like(c), c], -1)
     m = jnp.maximum(jnp.max(jnp.abs(o - shift), -1), jnp.max(jnp.abs(i - shift), -1))
     ratio = r / jnp.maximum(m, 1e-300)
-    symmetric = (-olo == ohi) and (-ilo == ihi) and (ohi == ihi)
     if cfg.invariant and symmetric:
         covered = (ratio >= rlo / ohi) & (r > 0.0)
     else:
@@ -318,12 +392,23 @@ def describe_out_of_range(config: NetConfig, origin, insertion, radius) -> str |
     rc = jax.tree_util.tree_map(np.asarray, check_range(config, origin, insertion, radius))
     if not bool(rc.mask):
         return None
-    o, i, r = np.asarray(origin, float), np.asarray(insertion, float), float(radius)
+    o, i = np.asarray(origin, float), np.asarray(insertion, float)
     parts = []
     if rc.origin_out.any():
         parts.append(f"origin {np.array2string(o, precision=4)} outside {config.origin_box}³")
     if rc.insertion_out.any():
         parts.append(f"insertion {np.array2string(i, precision=4)} outside {config.insertion_box}³")
+    if config.surface == "ellipsoid":
+        a = np.asarray(radius, float)
+        if rc.radius_out.any():
+            parts.append(f"semi-axes {np.array2string(a, precision=4)} outside {config.radius_range}")
+        if config.invariant:
+            lo, hi = config.radius_range
+            parts.append(f"and min(a)/max|x| = {float(rc.ratio):.4g} (needs ≥ {lo / config.origin_box[1]:.4g}), "
+                         f"max(a)/min(a) = {a.max() / max(a.min(), 1e-300):.4g} (needs ≤ {hi / lo:.4g}), "
+                         "so no scaled copy lies in the box")
+        return f"{config.surface} wrapping network: " + "; ".join(parts)
+    r = float(radius)
     if rc.radius_out:
         parts.append(f"radius {r:.4g} outside {config.radius_range}")
     if config.invariant:
@@ -339,7 +424,9 @@ _FIXED_DATE = (1980, 1, 1, 0, 0, 0)   # fixed zip timestamps: the same weights g
 def save(net: WrapNet, path, meta: dict | None = None) -> str:
     """Write ``net`` to an ``.npz`` whose bytes depend only on the weights, config and ``meta``.
 
-    Returns the SHA-256 of the file.
+    Atomic: the bytes go to a fresh file in the target's directory, which then
+    replaces ``path`` (``os.replace``), so a reader never sees a partial file and
+    an interrupted save leaves the old one. Returns the SHA-256 of the file.
     """
     arrays = {"config": np.frombuffer(json.dumps(dataclasses.asdict(net.config), sort_keys=True).encode(), np.uint8),
               "meta": np.frombuffer(json.dumps(meta or {}, sort_keys=True).encode(), np.uint8)}
@@ -354,8 +441,20 @@ def save(net: WrapNet, path, meta: dict | None = None) -> str:
             zi.compress_type = zipfile.ZIP_DEFLATED
             zf.writestr(zi, a.getvalue())
     data = buf.getvalue()
-    with open(path, "wb") as fh:
-        fh.write(data)
+    path = os.fspath(path)
+    tmp = os.path.join(os.path.dirname(path) or ".", f".{os.path.basename(path)}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    # os.open with mode 0o666 lets the umask set the permissions, as open(path, "wb") did
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
     return hashlib.sha256(data).hexdigest()
 
 
@@ -371,7 +470,7 @@ def load(path) -> tuple[WrapNet, dict]:
 
 
 def pretrained_path(surface: str):
-    """Path of the shipped weights for ``surface`` ("cylinder" or "sphere")."""
+    """Path of the shipped weights for ``surface`` ("cylinder", "sphere" or "ellipsoid")."""
     if surface not in SURFACES:
         raise ValueError(f"no pretrained network for {surface!r}; have {SURFACES}")
     return resources.files("musculax.wrapping") / "weights" / f"{surface}.npz"

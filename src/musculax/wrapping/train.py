@@ -1,12 +1,13 @@
 """Training of the wrapping networks (issue 5 item 3): ``musculax train-wrap``.
 
 Data come from :func:`musculax.wrapping.data.generate_samples` on the default
-training box. With that box only ~1 % (sphere) / ~7 % (cylinder) of the
-samples wrap, so the training set is half plain samples (the paper's
-distribution: mostly straight paths, whose target residual is zero) and half
-wrapped-only samples (``keep_straight=False``), both with the ``l/L``
-threshold. The loss is the mean squared mass-point error in canonical units
-(divided by the network's scale λ, see network.py), so every configuration
+training box. With that box only ~1 % (sphere) / ~7 % (cylinder) / ~0.5 %
+(ellipsoid) of the samples wrap past the threshold, so the training set is
+half plain samples (the paper's distribution: mostly straight paths, whose
+target residual is zero) and half wrapped-only samples
+(``keep_straight=False``), both with the ``l/L`` threshold. The loss is the
+mean squared mass-point error in radii (ellipsoid: per axis, in semi-axes),
+the units of the network's residual (see network.py), so every configuration
 counts the same whatever its size.
 
 Optimiser: Adam with a linear warm-up and cosine decay (optax). Minibatches
@@ -34,7 +35,7 @@ from .network import NetConfig, WrapNet, _canonical, apply, init, save
 class Dataset(NamedTuple):
     origin: jax.Array      # (N, 3) m
     insertion: jax.Array   # (N, 3) m
-    radius: jax.Array      # (N,) m
+    radius: jax.Array      # (N,) m; ellipsoid: (N, 3) semi-axes, m
     points: jax.Array      # (N, K, 3) m
     wrapped: np.ndarray    # (N,) bool (host)
 
@@ -53,12 +54,15 @@ def make_dataset(config: NetConfig, n: int, seed: int, wrapped_share: float = 0.
 
 
 def _sq_err(net: WrapNet, o, i, r, x):
-    """Per-sample mean squared error of one configuration, in radii (dimensionless)."""
+    """Per-sample mean squared error of one configuration, in radii (dimensionless).
+
+    Ellipsoid: ``r`` is the (3,) semi-axes and the error of each coordinate is divided by its own semi-axis.
+    """
     return jnp.mean(((apply(net, o, i, r) - x) / r) ** 2)
 
 
 def batch_loss(net: WrapNet, o, i, r, x):
-    """Mean over a batch of :func:`_sq_err`; o, i (B, 3), r (B,), x (B, K, 3)."""
+    """Mean over a batch of :func:`_sq_err`; o, i (B, 3), r (B,) or (B, 3), x (B, K, 3)."""
     return jnp.mean(jax.vmap(_sq_err, (None, 0, 0, 0, 0))(net, o, i, r, x))
 
 
@@ -131,8 +135,8 @@ def train(config: NetConfig, steps: int = 150_000, seed: int = 0, samples: int =
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="musculax train-wrap", description="Train a learned wrapping network (issue 5, METHOD §5.3).")
-    p.add_argument("--surface", required=True, choices=["cylinder", "sphere"],
-                   help="wrapping surface (ellipsoid: no data generator yet)")
+    p.add_argument("--surface", required=True, choices=["cylinder", "sphere", "ellipsoid"],
+                   help="wrapping surface (ellipsoid: OpenSim's WrapEllipsoid, semi-axes each in the radius range)")
     p.add_argument("--layers", type=int, default=6, help="affine layers (default 6, as in the paper)")
     p.add_argument("--width", type=int, default=64, help="hidden units per layer (default 64)")
     p.add_argument("--threshold", type=float, default=0.01, help="discard wrapped samples with l/L below this (default 0.01)")
@@ -148,7 +152,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """``musculax train-wrap --surface cylinder|sphere [--layers N] [--threshold F] [--steps N] [--seed S] [--out PATH]``."""
+    """``musculax train-wrap --surface cylinder|sphere|ellipsoid [--layers N] [--threshold F] [--steps N] [--seed S] [--out PATH]``."""
     a = _parser().parse_args(argv)
     for name in ("layers", "width", "steps", "samples", "batch"):
         if getattr(a, name) < (2 if name == "layers" else 1):
