@@ -224,8 +224,6 @@ def arm26():
     return dict(model=model, q=q, L=L, fd=fd, r=np.array(r), ours=ours, n_active=np.array(n_active))
 
 
-# one worker runs every arm26 test (--dist loadgroup), so its fixture is computed once
-@pytest.mark.xdist_group("arm26-wrapping")
 @pytest.mark.parametrize("muscle, kind", [("TRIlat", "cylinder"), ("TRImed", "cylinder"), ("BRA", "cylinder"),
                                           ("BIClong", "ellipsoid")])
 def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind):
@@ -259,7 +257,6 @@ def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind
     assert np.max(np.abs(fd)) > 5e-3
 
 
-@pytest.mark.xdist_group("arm26-wrapping")
 def test_arm26_triceps_long_head_with_three_wraps(arm26):
     """TRIlong wraps over a cylinder, an ellipsoid and a second cylinder (OpenSim iterates them).
 
