@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 import opensim as osim  # noqa: E402
 from matplotlib.colors import LinearSegmentedColormap  # noqa: E402
 
+from musculax.io.files import write_atomic  # noqa: E402
 import musculax as mx  # noqa: E402
 from musculax.validation import run_inverse_dynamics_tool  # noqa: E402
 
@@ -172,7 +173,7 @@ def main():
                       f"Muscles with mass: {', '.join(m80.muscle_names)}; "
                       f"{info.get('mass kept', '')}".rstrip("; "), ""]
             print("\n".join(lines[-len(rows) - 4:]))
-    (OUT / "muscle_mass_id.md").write_text("\n".join(lines) + "\n")
+    write_atomic(OUT / "muscle_mass_id.md", "\n".join(lines) + "\n")
     return 0
 
 

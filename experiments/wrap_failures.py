@@ -43,6 +43,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from musculax.io.files import write_atomic  # noqa: E402
 import musculax  # noqa: E402,F401  (float64)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -224,7 +225,7 @@ def main(argv=None):
     runtime = time.perf_counter() - t0
     lines += ["", f"Runtime of `.venv/bin/python experiments/wrap_failures.py`: {runtime:.0f} s on this machine "
               "(2 shared CPU cores).", "", "![failures](wrap_failures.png)", ""]
-    (OUT / "wrap_failures.md").write_text("\n".join(lines))
+    write_atomic(OUT / "wrap_failures.md", "\n".join(lines))
     print(f"runtime {runtime:.0f} s", flush=True)
     return 0
 

@@ -23,6 +23,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from musculax.io.files import write_atomic  # noqa: E402
 import musculax  # noqa: E402,F401  (float64)
 from musculax.wrapping import cylinder_path, generate_samples, mass_points, midpoint_fractions  # noqa: E402
 from musculax.wrapping.network import NetConfig, apply, check_range  # noqa: E402
@@ -112,7 +113,7 @@ def main(argv=None):
         print(lines[-1], flush=True)
     fig3(inv, plain)
     lines += ["", "![layers](wrap_layers.png)", "", "![fig3](wrap_fig3.png)", ""]
-    (OUT / "wrap_layers.md").write_text("\n".join(lines))
+    write_atomic(OUT / "wrap_layers.md", "\n".join(lines))
     return 0
 
 

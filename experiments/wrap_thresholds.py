@@ -46,6 +46,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from musculax.io.files import write_atomic  # noqa: E402
 import musculax  # noqa: E402,F401  (float64)
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -316,7 +317,7 @@ def main(argv=None):
     runtime = time.perf_counter() - t0
     lines += ["", f"Runtime of `.venv/bin/python experiments/wrap_thresholds.py`: {runtime:.0f} s on this machine "
               "(2 shared CPU cores).", "", "![thresholds](wrap_thresholds.png)", ""]
-    (OUT / "wrap_thresholds.md").write_text("\n".join(lines))
+    write_atomic(OUT / "wrap_thresholds.md", "\n".join(lines))
     print(f"runtime {runtime:.0f} s", flush=True)
     return 0
 

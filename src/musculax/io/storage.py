@@ -22,11 +22,11 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tempfile
 
 import numpy as np
 
 from ..errors import MotionError
+from .files import write_atomic
 
 
 @dataclasses.dataclass
@@ -155,16 +155,7 @@ def write_storage(path, storage: Storage) -> None:
         header.append(line)
     out = "\n".join(header + ["endheader", "\t".join(storage.labels)])
     out += "\n" + "".join("\t".join(_fmt(v) for v in row) + "\n" for row in data)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=d)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(out)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, out)
 
 
 # ------------------------------------------------------------------ motions

@@ -80,8 +80,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
-import secrets
 import zipfile
 from importlib import resources
 from typing import NamedTuple
@@ -90,6 +88,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..io.files import write_atomic
 from .geometry import midpoint_fractions
 
 SURFACES = ("cylinder", "sphere", "ellipsoid")
@@ -441,20 +440,7 @@ def save(net: WrapNet, path, meta: dict | None = None) -> str:
             zi.compress_type = zipfile.ZIP_DEFLATED
             zf.writestr(zi, a.getvalue())
     data = buf.getvalue()
-    path = os.fspath(path)
-    tmp = os.path.join(os.path.dirname(path) or ".", f".{os.path.basename(path)}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    # os.open with mode 0o666 lets the umask set the permissions, as open(path, "wb") did
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, data)
     return hashlib.sha256(data).hexdigest()
 
 
