@@ -108,7 +108,7 @@ def main():
     args = ap.parse_args()
     print(f"# {platform.processor() or platform.machine()}, {jax.devices()[0].platform}, jax {jax.__version__}, "
           f"opensim {osim.GetVersion()}")
-    print(f"| model | frames | musculax batched (ms) | OpenSim loop (ms) | ratio | compile (s) | max rel diff |")
+    print("| model | frames | musculax batched (ms) | OpenSim loop (ms) | ratio | compile (s) | max rel diff |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name in ("arm26", "leg6dof9musc"):
         r = bench_model(name, args.repeats)

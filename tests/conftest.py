@@ -25,6 +25,12 @@ def pytest_configure(config):
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
+def unwrapped(model):
+    """The model with its wrap objects ignored (every path its plain point polyline)."""
+    import dataclasses
+    return dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+
+
 JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]
 
 
@@ -96,7 +102,7 @@ def random_model(seed, n_bodies=8, kinds=None, n_muscles=6, with_coupler=True, m
         b.add_joint(j)
         names.append(name)
     if with_coupler and coord_count >= 2:
-        b.add_coupler(mx.Coupler("c0", f"q{coord_count - 1}", [f"q0"], mx.CubicSpline([-3, -1, 0, 1, 3], [0.5, -0.2, 0.1, 0.3, -0.4])))
+        b.add_coupler(mx.Coupler("c0", f"q{coord_count - 1}", ["q0"], mx.CubicSpline([-3, -1, 0, 1, 3], [0.5, -0.2, 0.1, 0.3, -0.4])))
     for k in range(n_muscles):
         o, i = rng.choice(len(names), 2, replace=False)
         b.add_muscle(mx.Muscle(f"m{k}", [(names[o], tuple(rng.uniform(-0.1, 0.1, 3))), (names[i], tuple(rng.uniform(-0.1, 0.1, 3)))],

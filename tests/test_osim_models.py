@@ -24,6 +24,7 @@ import musculax as mx
 from musculax.io.osim import parse_osim
 from musculax.kinematics import coordinates_all
 from musculax.validation import coordinate_mobility_map
+from conftest import unwrapped
 
 MODELS = Path(__file__).parents[2] / "shared" / "models"
 NAMES = ["arm26", "leg6dof9musc", "Tug_of_War", "double_pendulum"]
@@ -71,8 +72,11 @@ def case(request):
     ours["M"] = np.asarray(jax.jit(lambda a: mx.mass_matrix(model, a))(Q))
     ours["tau"] = np.asarray(jax.jit(lambda a, b, c: mx.inverse_dynamics(model, a, b, c))(Q, QD, QDD))
     if model.n_muscles:
-        ours["L"] = np.asarray(jax.jit(lambda a: mx.muscle_lengths(model, a))(Q))
-        ours["r"] = np.asarray(jax.jit(lambda a: mx.moment_arms(model, a))(Q))
+        # only the muscles without wrap objects are compared here (the wrapped ones, whose exact-mode
+        # paths take minutes to compile, in test_wrapping_muscles.py): their rows do not see the wraps
+        plain = unwrapped(model)
+        ours["L"] = np.asarray(jax.jit(lambda a: mx.muscle_lengths(plain, a))(Q))
+        ours["r"] = np.asarray(jax.jit(lambda a: mx.moment_arms(plain, a))(Q))
 
     # OpenSim at the same states
     muscles = [k for k, n in enumerate(model.muscle_names) if n not in wrapped]

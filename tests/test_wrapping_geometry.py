@@ -98,14 +98,18 @@ def _batch(kind, quadrant="all", method="geodesic"):
     return jax.jit(jax.vmap(f))
 
 
+TWO_PI = 2.0 * np.pi
 _cache = {}
+# One fixed seed per (surface, quadrant), so the samples do not depend on which tests a worker ran first.
+_SEEDS = {("cylinder", "all"): 1, ("sphere", "all"): 2, ("cylinder", "+x"): 3, ("cylinder", "-y"): 4,
+          ("sphere", "+x"): 5, ("sphere", "-y"): 6, ("sphere", "+z"): 7}
 
 
 def _case(kind, quadrant):
     """(O, I, OpenSim lengths, OpenSim wrapped?) per surface and quadrant, computed once per module."""
     key = (kind, quadrant)
     if key not in _cache:
-        O, I = _samples(kind, 1 + len(_cache))
+        O, I = _samples(kind, _SEEDS[key])
         L = Oracle(kind, quadrant).lengths(O, I)
         wrapped = np.abs(L - np.linalg.norm(I - O, axis=1)) > 1e-13
         _cache[key] = (O, I, L, wrapped)
@@ -129,15 +133,14 @@ def test_lengths_match_opensim_unconstrained(kind, method):
     assert e[w].max() < 1e-6 and e[~w].max() < 1e-6
 
 
-@pytest.mark.parametrize("quadrant", ["all"])
+@pytest.mark.parametrize("quadrant", ["all", "+x"])
 def test_cylinder_several_wraps_construction_matches_opensim(quadrant):
     """With several PathWraps OpenSim slides the cylinder's tangent points along the axis until the
     line and the helix meet within 0.1° (``single=False``); it changes lengths by up to ~5e-3 here.
 
-    Known gap: where the slide takes one or more restarts our restatement ends up to 7e-5 (rel.)
-    away from OpenSim 4.6 (a literal transcription of the published algorithm agrees with ours, not
-    with the 4.6 binary); where it needs none (most configurations) the two agree to rounding. With a
-    quadrant constraint ("+x") the gap is larger (median 6e-6, max 6e-2 relative): not asserted.
+    Reproduced to rounding, restarts and long wraps included: OpenSim 4.6 builds the second slide's
+    test point from the already slid first tangent point, and turns long wraps by 2π − θs (θs the
+    signed short angle). Measured max 3e-14 relative ("all", "+x", "-y"; two seeds each).
     """
     O, I, _, w_os = _case("cylinder", quadrant)
     idx = np.flatnonzero(w_os)[:150]
@@ -147,18 +150,17 @@ def test_cylinder_several_wraps_construction_matches_opensim(quadrant):
     p = f(O[idx], I[idx])
     single = _batch("cylinder", quadrant, "opensim")(O[idx], I[idx])
     w = np.asarray(p.wrapped)
-    short = w & (np.abs(np.asarray(p.dtheta)) <= np.pi)   # the known long-wrap gap of the quadrant test
     e = _rel(p.length, L)
     moved = _rel(single.length, L)
-    print(f"several wraps, {quadrant}: max rel {e[short].max():.2e} on {short.sum()}; single-wrap construction "
-          f"off by up to {moved[short].max():.2e}")
-    assert short.sum() >= 100 and e[~w].max() < 1e-12
-    assert np.median(e[short]) < 1e-12 and e[short].max() < 1e-4
-    # the slide matters, and where OpenSim slides ours is nearer to it than the single-wrap path
-    slid = short & (moved > 1e-12)
-    ratio = e[slid] / moved[slid]
-    print(f"  slid {slid.sum()}: error / single-wrap error median {np.median(ratio):.2f}, max {ratio.max():.2f}")
-    assert slid.sum() >= 20 and moved[slid].max() > 1e-3 and np.median(ratio) < 0.5 and e[slid].max() < 0.1 * moved[slid].max()
+    print(f"several wraps, {quadrant}: max rel {e[w].max():.2e} on {w.sum()} wraps "
+          f"({np.sum(np.abs(np.asarray(p.dtheta[w])) > np.pi)} long); single-wrap construction off by up to {moved[w].max():.2e}")
+    assert w.sum() >= 100 and e[~w].max() < 1e-12
+    assert e[w].max() < 1e-12
+    # not vacuous: the slide moves many of these paths, some by more than 1e-3
+    slid = w & (moved > 1e-9)
+    assert slid.sum() >= 20 and moved[slid].max() > 1e-3
+    if quadrant != "all":
+        assert np.sum(np.abs(np.asarray(p.dtheta[w])) > np.pi) >= 10   # long wraps are in the sample
 
 
 def test_cylinder_geodesic_is_shorter_than_opensim():
@@ -205,21 +207,24 @@ def test_cylinder_wrap_points_match_opensim():
 
 @pytest.mark.parametrize("quadrant", ["+x", "-y"])
 def test_cylinder_quadrants_match_opensim(quadrant):
-    """Decisions agree everywhere; lengths to 1e-6 where the wrap is short (|dθ| ≤ π).
+    """Decisions and lengths agree everywhere, long wraps (|dθ| > π) included.
 
-    Known gap: OpenSim-constrained *long* wraps (|dθ| > π) differ in a fraction of cases.
+    OpenSim 4.6 turns a long wrap by 2π − θs from r1 (θs the signed short angle): where θs < 0 that is
+    the short way plus a full turn, which the "opensim" method reproduces (half of the long wraps).
     """
     O, I, L, w_os = _case("cylinder", quadrant)
     p = _batch("cylinder", quadrant, "opensim")(O, I)
     w = np.asarray(p.wrapped)
     np.testing.assert_array_equal(w, w_os)
-    short = w & (np.abs(np.asarray(p.dtheta)) <= np.pi)
+    dth = np.asarray(p.dtheta)
+    long = w & (np.abs(dth) > np.pi)
     e = _rel(p.length, L)
-    long_bad = np.mean(e[w & ~short] > 1e-6)
-    print(f"cylinder {quadrant}: short wraps {short.sum()} max rel {e[short].max():.2e}; long wraps {(w & ~short).sum()}, "
-          f"{long_bad:.0%} off; straight {e[~w].max():.2e}")
-    assert short.sum() >= 200 and (~w).sum() >= 200
-    assert e[short].max() < 1e-6 and e[~w].max() < 1e-6
+    print(f"cylinder {quadrant}: short wraps {(w & ~long).sum()} max rel {e[w & ~long].max():.2e}; long wraps "
+          f"{long.sum()} max rel {e[long].max():.2e} ({np.sum(long & (dth < -TWO_PI))} over a full turn); "
+          f"straight {e[~w].max():.2e}")
+    assert (w & ~long).sum() >= 200 and (~w).sum() >= 200 and long.sum() >= 100
+    assert e[w].max() < 1e-12 and e[~w].max() < 1e-12
+    assert np.sum(long & (dth < -TWO_PI)) >= 50    # the extra-turn branch is exercised
 
 
 @pytest.mark.parametrize("quadrant", ["+x", "-y", "+z"])

@@ -14,7 +14,7 @@ import pytest
 import musculax as mx
 from musculax import paths
 from musculax.dynamics import dynamics_terms
-from conftest import lagrangian_terms, rel_err
+from conftest import lagrangian_terms, rel_err, unwrapped
 
 
 def _arm(kind="cylinder", method="geodesic", via=False, wrap=True, radius=None, mass=0.3):
@@ -46,7 +46,7 @@ def _kinematics(model):
 
 def _assert_wraps(model, q, muscle=0):
     L = np.asarray(mx.muscle_lengths(model, q))
-    plain = mx.muscle_lengths(dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap")), q)
+    plain = mx.muscle_lengths(unwrapped(model), q)
     assert np.all(L[:, muscle] > np.asarray(plain)[:, muscle] + 1e-4), "the states must wrap (not a vacuous test)"
     np.testing.assert_array_equal(np.delete(L, muscle, 1), np.delete(np.asarray(plain), muscle, 1))
 
@@ -220,7 +220,8 @@ def arm26():
         n_active.append([sum(osim.PathWrapPoint.safeDownCast(cp.get(j)) is not None for j in range(cp.getSize())) // 2
                          for cp in (oms.get(m).getGeometryPath().getCurrentPath(s) for m in names)])
     Q = jnp.asarray(q)
-    ours = dict(L=np.asarray(mx.muscle_lengths(model, Q)), r=np.asarray(mx.moment_arms(model, Q)))
+    L, r = mx.lengths_and_moment_arms(model, Q)     # one compile of the paths for both
+    ours = dict(L=np.asarray(L), r=np.asarray(r))
     return dict(model=model, q=q, L=L, fd=fd, r=np.array(r), ours=ours, n_active=np.array(n_active))
 
 
@@ -233,7 +234,7 @@ def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind
     L, Lo = arm26["ours"]["L"][:, k], arm26["L"][:, k]
     r, fd, ro = arm26["ours"]["r"][:, k], arm26["fd"][:, k], arm26["r"][:, k]
     # the states are not vacuous: the wrap is active in some and not in others
-    plain = dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+    plain = unwrapped(model)
     wrapped = L > np.asarray(mx.muscle_lengths(plain, jnp.asarray(arm26["q"])))[:, k] + 1e-9
     assert 0 < wrapped.sum() < len(L) or kind == "ellipsoid"
     if kind == "cylinder":
@@ -260,11 +261,13 @@ def test_arm26_wrapped_lengths_and_moment_arms_match_opensim(arm26, muscle, kind
 def test_arm26_triceps_long_head_with_three_wraps(arm26):
     """TRIlong wraps over a cylinder, an ellipsoid and a second cylinder (OpenSim iterates them).
 
-    Where OpenSim has at most one of them active our path is OpenSim's (measured 1.4e-7 relative: the
-    cylinders' several-wraps slide, see test_wrapping_geometry). Where two are active at once OpenSim
-    4.6 sums straight pieces to its first pass's tangent points but arcs from its last pass (its
-    reported path and length do not agree with each other); ours is the consistent fixed point of
-    the same iteration. Measured there: 0–4.7 mm shorter than OpenSim.
+    Where OpenSim has at most one of them active our path is OpenSim's to rounding (measured 6e-16
+    relative; the cylinders' several-wraps slide, test_wrapping_geometry). Where two are active at
+    once, OpenSim 4.6 sums its straight pieces to the tangent points' cached locations (from the first
+    pass that had them) and its arcs from the last pass; the "opensim" method reproduces that
+    (wrapped_geometry). Measured there: max 2.5e-6 m, median 2e-7 relative, the ellipsoid's own error
+    (tolerance-stopped iterations, test_wrapping_ellipsoid). With the converged path's own length
+    instead the difference was 0–4.7 mm.
     """
     model = arm26["model"]
     k = model.muscle_names.index("TRIlong")
@@ -274,14 +277,20 @@ def test_arm26_triceps_long_head_with_three_wraps(arm26):
     assert one.sum() >= 10 and two.sum() >= 3 and np.any(n == 1)
     rel = np.abs(L - Lo) / Lo
     print(f"TRIlong: ≤1 active wrap {one.sum()} states, max rel {rel[one].max():.1e}; two or more {two.sum()}, "
-          f"ours − OpenSim {np.min(L[two] - Lo[two]) * 1e3:.2f} … {np.max(L[two] - Lo[two]) * 1e3:.2f} mm")
-    assert rel[one].max() < 1e-6
-    assert np.max(np.abs(L[two] - Lo[two])) < 6e-3
+          f"median rel {np.median(rel[two]):.1e}, max {np.max(np.abs(L[two] - Lo[two])) * 1e3:.4f} mm")
+    assert rel[one].max() < 1e-12
+    assert np.median(rel[two]) < 1e-6 and np.max(np.abs(L[two] - Lo[two])) < 1e-5
+    # where the lengths agree, so do the moment arms with the central difference of OpenSim's length:
+    # measured median 6e-11 m, max 5.4e-5 m (the ellipsoid's length is only piecewise smooth, see
+    # test_arm26_wrapped_lengths_and_moment_arms_match_opensim)
+    agree = rel < 1e-6
+    dr = np.abs(arm26["ours"]["r"][agree, k] - arm26["fd"][agree, k]).max(-1)
+    assert np.median(dr) < 1e-6 and np.max(dr) < 1e-4
     # the moment arms are still the exact derivative of our length (central difference of it)
     r = arm26["ours"]["r"][:, k]
     h = 1e-6
     Q = jnp.asarray(arm26["q"])   # same batch shape as the fixture's call: no new compile
-    fd = np.stack([-(np.asarray(mx.muscle_lengths(model, Q + h * e))[:, k] - np.asarray(mx.muscle_lengths(model, Q - h * e))[:, k])
-                   / (2 * h) for e in np.eye(model.nq)], -1)
+    L_at = lambda x: np.asarray(mx.lengths_and_moment_arms(model, x)[0])[:, k]   # noqa: E731
+    fd = np.stack([-(L_at(Q + h * e) - L_at(Q - h * e)) / (2 * h) for e in np.eye(model.nq)], -1)
     print(f"TRIlong moment arms vs central difference of our length: max {np.max(np.abs(r - fd)):.1e} m")
     assert np.max(np.abs(r - fd)) < 1e-7

@@ -40,6 +40,7 @@ from .joints.functions import (  # noqa: E402
 from .kinematics import Kinematics, body_transforms, forward_kinematics  # noqa: E402
 from .paths import (  # noqa: E402
     length_jacobian,
+    lengths_and_moment_arms,
     mass_point_positions,
     moment_arms,
     muscle_lengths,
@@ -69,7 +70,7 @@ __all__ = [
     "MuscleWrap", "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",
     "TransformAxis", "bias_force", "body_transforms", "build_model", "forward_dynamics",
     "forward_kinematics", "inverse_dynamics", "inverse_dynamics_motion", "io", "kinetic_energy", "length_jacobian", "load_osim",
-    "mass_matrix", "mass_point_positions", "models", "moment_arms", "muscle_generalized_forces",
+    "mass_matrix", "mass_point_positions", "lengths_and_moment_arms", "models", "moment_arms", "muscle_generalized_forces",
     "muscle_lengths", "potential_energy", "reset_wrap_warnings", "set_wrap_mode", "simulate", "total_energy",
     "WrapRangeWarning", "WrapSurface",
 ]

@@ -924,8 +924,11 @@ def _check_paths(model: Model):
         return
     from .paths import muscle_lengths_and_segments, path_activity_at
 
-    L, seg = _compiled_once(muscle_lengths_and_segments, model, model.q_default)
-    active = _compiled_once(path_activity_at, model, model.q_default)
+    # A wrapped segment is never shorter than its chord, so the points alone decide whether two
+    # coincide: check the plain polylines and keep the (costly to compile) wrapping out of loading.
+    plain = dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+    L, seg = _compiled_once(muscle_lengths_and_segments, plain, plain.q_default)
+    active = _compiled_once(path_activity_at, plain, plain.q_default)
     seg, active = np.asarray(seg), np.asarray(active)
     for mi, name in enumerate(model.muscle_names):
         n = int(np.asarray(model.path_mask)[mi].sum())

@@ -488,12 +488,10 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
     gravity = tuple(doc.floats(model_el, "gravity", 3, [0.0, -9.80665, 0.0]))
 
     # ---- bodies and frames
-    ground_name = GROUND
     body_els = []
     if not v3:
         g = model_el.find("Ground")
         if g is not None:
-            ground_name = g.get("name", GROUND)
             frames.add_body(_component_path(doc, g), GROUND, g)
         else:
             frames.add_body("/ground", GROUND, model_el)

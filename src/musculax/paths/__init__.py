@@ -247,6 +247,18 @@ def moment_arms(model, q):
     return -length_jacobian(model, q)
 
 
+@jax.jit
+def lengths_and_moment_arms(model, q):
+    """``(L (…, nm) m, r = −∂L/∂q (…, nm, nq))`` in one evaluation of the paths (cheaper than calling
+    :func:`muscle_lengths` and :func:`moment_arms`, which each evaluate them)."""
+
+    def one(qq):
+        L, JL = lengths_from_points(model, path_points(model, forward_kinematics(model, qq)))
+        return L, -JL
+
+    return _batch(one, q)
+
+
 def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless: bool = False) -> PointSet:
     """Mass-point kinematics of all muscles, (nm, K): ``x_k``, ``J_kq``, ``J̇_kq q̇`` (METHOD §4–§5).
 

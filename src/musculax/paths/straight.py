@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import jax.numpy as jnp
-
 
 def straight_mass_points(alpha, pts):
     """Mass points at fractions ``alpha`` (nm, K) between origin ``pts[:, 0]`` and insertion ``pts[:, 1]``.

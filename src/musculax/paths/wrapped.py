@@ -104,6 +104,20 @@ class _PathState(NamedTuple):
     present: jax.Array  # (N,) bool
     arc: jax.Array      # (W,) m wrapped arc length of each slot (0: not wrapped)
     paths: tuple        # per slot: the surface path of the segment it wraps (surface coordinates)
+    seen: jax.Array     # (N,) bool: OpenSim has cached this node's ground location (see _cache_reads)
+    pos_seen: jax.Array  # (N, 3) m: that cached location
+
+
+def _cache_reads(st):
+    """OpenSim 4.6 caches a point's ground location at its first read in a realization; a wrap point
+    read again after a later pass moved it keeps the first value. The reads that matter are the
+    path-length sums at the end of each pass, so every node present then is cached if not yet."""
+    return st._replace(pos_seen=jnp.where(st.seen[:, None], st.pos_seen, st.pos), seen=st.seen | st.present)
+
+
+def _read_pos(st, stale):
+    """Node positions as OpenSim's length sums read them (cached ones when ``stale``)."""
+    return jnp.where(st.seen[:, None], st.pos_seen, st.pos) if stale else st.pos
 
 
 def _sorted(st):
@@ -112,21 +126,25 @@ def _sorted(st):
     return order, rank
 
 
-def _segments_of(st, owner):
-    """Sorted order, rank, and the (N-1,) sorted segments: length, is-arc, owner slot, valid."""
+def _segments_of(st, owner, stale=False):
+    """Sorted order, rank, and the (N-1,) sorted segments: length, is-arc, owner slot, valid.
+
+    ``stale``: straight lengths from the cached locations (:func:`_cache_reads`), as OpenSim sums them."""
     order, rank = _sorted(st)
     sp, pres, own = st.pos[order], st.present[order], owner[order]
     valid = pres[:-1] & pres[1:]
-    d, _ = _safe_len(sp[1:] - sp[:-1])
+    rp = _read_pos(st, stale)[order]
+    d, _ = _safe_len(rp[1:] - rp[:-1])
     is_arc = valid & (own[:-1] >= 0) & (own[:-1] == own[1:])
     seg = jnp.where(valid, jnp.where(is_arc, st.arc[jnp.maximum(own[:-1], 0)], d), 0.0)
     return order, rank, sp, seg, is_arc, own[:-1]
 
 
-def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, w, st):
+def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale, w, st):
     """One wrap object's turn in a pass (OpenSim's applyWrapObjects): remove its tangent points, pick the
     segment of its range to wrap (first mandatory one, else the smallest length change), insert the new
-    tangent points."""
+    tangent points. The surface paths use the nodes' current positions; with ``stale`` the length change
+    measures from the segment ends' cached locations, as OpenSim's calcPathLengthChange does."""
     N = st.pos.shape[0]
     n1, n2 = P + 2 * w, P + 2 * w + 1
     st = st._replace(present=st.present.at[n1].set(False).at[n2].set(False))
@@ -143,10 +161,16 @@ def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask,
     S = (sp - o) @ Rs
     paths, mand = jax.vmap(lambda a, b: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments,
                                                      len(kinds) == 1))(S[:-1], S[1:])
-    straight, _ = _safe_len(sp[1:] - sp[:-1])
+    if stale:
+        rp = _read_pos(st, True)[order]
+        t1w, t2w = o + paths.t1 @ Rs.T, o + paths.t2 @ Rs.T
+        wrapped_len = _safe_len(t1w - rp[:-1])[0] + paths.arc + _safe_len(rp[1:] - t2w)[0]
+        straight = _safe_len(rp[1:] - rp[:-1])[0]
+    else:
+        wrapped_len, straight = paths.length, _safe_len(sp[1:] - sp[:-1])[0]
     cand = seg_ok & paths.wrapped
     mand = cand & mand
-    change = jnp.where(cand, paths.length - straight, jnp.inf)
+    change = jnp.where(cand, wrapped_len - straight, jnp.inf)
     c = jnp.where(jnp.any(mand), jnp.argmax(mand), jnp.argmin(change))
     wraps = jnp.any(cand)
     pc = jax.tree_util.tree_map(lambda v: v[c], paths)
@@ -159,7 +183,7 @@ def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask,
                   .at[n2].set(jnp.where(wraps, ka + 2.0 * (kb - ka) / 3.0, inf)),
         present=st.present.at[n1].set(wraps).at[n2].set(wraps),
         arc=st.arc.at[w].set(jnp.where(wraps, pc.arc, 0.0)),
-        paths=st.paths[:w] + (pc,) + st.paths[w + 1:])
+        paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen)
 
 
 def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None):
@@ -170,8 +194,12 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     :data:`MAX_PASSES` until the length changes by less than :data:`PASS_TOL` (later passes then
     keep the path). With several wraps OpenSim's cylinders slide their tangent points
     (``singleWrap`` false, :func:`musculax.wrapping.geometry._spiral_adjust`); that is decided here by
-    W > 1 (OpenSim counts inactive PathWraps too). Not reproduced: OpenSim's swap of the first two
-    wraps when the first does not wrap and the second has a point inside its surface.
+    W > 1 (OpenSim counts inactive PathWraps too). With several wraps and method "opensim" the
+    returned length is OpenSim 4.6's: its straight pieces run to each tangent point's *cached*
+    location (where it was at the end of the first pass that had it, :func:`_cache_reads`), not to
+    the converged one, and the pass-to-pass test uses that length too; the mass points lie on the
+    converged path. Not reproduced: OpenSim's swap of the first two wraps when the first does not
+    wrap and the second has a point inside its surface.
 
     Args:
       kinds, quads, method: static surface variant per wrap slot (W = len(kinds)).
@@ -194,8 +222,12 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     st = _PathState(pos=jnp.concatenate([X, jnp.zeros((2 * W, 3))]),
                     key=jnp.concatenate([jnp.arange(P, dtype=jnp.float64), jnp.full(2 * W, jnp.inf)]),
                     present=jnp.concatenate([mask, jnp.zeros(2 * W, bool)]),
-                    arc=jnp.zeros(W), paths=blank)
-    args = (kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P)
+                    arc=jnp.zeros(W), paths=blank, seen=jnp.zeros(P + 2 * W, bool),
+                    pos_seen=jnp.zeros((P + 2 * W, 3)))
+    # OpenSim's reported length reads cached tangent points (_cache_reads); with one wrap (one pass)
+    # they are the final ones, so only several-wrap paths of the "opensim" method differ.
+    stale = method == "opensim" and W > 1
+    args = (kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale)
 
     def one_pass(s):
         for w in range(W):
@@ -208,20 +240,24 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
         def body(carry, _):
             s, last, done = carry
             new = one_pass(s)
-            Ln = jnp.sum(_segments_of(new, owner)[3])
+            if stale:
+                new = _cache_reads(new)
+            Ln = jnp.sum(_segments_of(new, owner, stale)[3])
             s = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s, new)
             return (s, jnp.where(done, last, Ln), done | (jnp.abs(Ln - last) < PASS_TOL)), None
 
         (st, _, _), _ = jax.lax.scan(body, (st, jnp.asarray(jnp.inf), jnp.asarray(False)), None, length=MAX_PASSES)
 
     order, rank, sp, seg, is_arc, own = _segments_of(st, owner)
-    L = jnp.sum(seg)
     cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)])
-    # per original segment (active point i → i+1): the sorted segments between their nodes
+    # the length (and its split per original segment, active point i → i+1) as OpenSim reports it
+    seg_rep = _segments_of(st, owner, True)[3] if stale else seg
+    cum_rep = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg_rep)])
+    L = cum_rep[-1]
     ri = rank[:P]
-    seg_orig = jnp.where(mask[1:], cum[ri[1:]] - cum[ri[:-1]], 0.0)
-    # mass points: arc-length position s_k = α_k L, located on the sorted segments
-    s = alpha * L
+    seg_orig = jnp.where(mask[1:], cum_rep[ri[1:]] - cum_rep[ri[:-1]], 0.0)
+    # mass points: arc-length position s_k = α_k ℓ on the path itself (ℓ its own length, = L unless stale)
+    s = alpha * cum[-1]
     j = jnp.clip(jnp.sum(cum[None, 1:] < s[:, None], -1), 0, seg.shape[0] - 1)
     lj = seg[j]
     beta = jnp.where(lj > 0, (s - cum[j]) / jnp.where(lj > 0, lj, 1.0), 0.0)
@@ -263,6 +299,20 @@ def _geometry(model, kinds, quads, ix):
     return g, model.wrap_dims[ix, :W], model.wrap_surface_id[ix, :W]
 
 
+def _along_q(f, Y, JY):
+    """``∂f/∂Y · J_Y`` (…, nq) at ``Y`` (M, 3) for ``J_Y`` (M, 3, nq), in forward mode.
+
+    Pushes forward whichever basis is smaller: J_Y's nq columns (one jvp each), or the 3M
+    coordinate directions (jacfwd) then contracted with J_Y. arm26's TRIlong has 3M = 48 inputs but
+    nq = 2: its moment arms evaluate 17x faster that way (benchmarks/bench_wrap_paths.py), the same
+    to rounding.
+    """
+    if JY.shape[-1] <= Y.size:
+        return jax.vmap(lambda t: jax.jvp(f, (Y,), (t,))[1], in_axes=-1, out_axes=-1)(JY)
+    G = jax.jacfwd(f)(Y)                                          # (…, M, 3)
+    return jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+
+
 def wrapped_lengths(model, pts, L, JL, seg=None):
     """Replace the rows of wrapped muscles in ``L`` (nm,), ``J_Lq`` (nm,nq) [and segment lengths].
 
@@ -273,17 +323,17 @@ def wrapped_lengths(model, pts, L, JL, seg=None):
         Y, JY, _, mask, rng = _inputs(model, pts, ix, len(kinds))
         g, dims, sid = _geometry(model, kinds, quads, ix)
 
-        def one(Yi, mi, ri, di, si):
+        def one(Yi, JYi, mi, ri, di, si):
             f = lambda yy: g(yy, mi, ri, di, si, model.mp_alpha[0, :1])[:2]  # noqa: E731
             Li, sg = f(Yi)
             if JL is None:
                 return Li, sg, None
-            return Li, sg, jax.jacfwd(lambda yy: f(yy)[0])(Yi)      # ∂L/∂Y (P+4W,3)
+            return Li, sg, _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
 
-        Li, si, gr = jax.vmap(one)(Y, mask, rng, dims, sid)
+        Li, si, jl = jax.vmap(one)(Y, JY, mask, rng, dims, sid)
         L = L.at[ix].set(Li)
         if JL is not None:
-            JL = JL.at[ix].set(jnp.einsum("npa,npaq->nq", gr, JY))
+            JL = JL.at[ix].set(jl)
         if seg is not None:
             seg = seg.at[ix].set(si)
     return (L, JL) if seg is None else (L, JL, seg)
@@ -305,10 +355,11 @@ def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix):
     def one(Yi, JYi, bYi, Ydi, mi, ri, di, si, a):
         g = lambda yy: geo(yy, mi, ri, di, si, a)[2]              # noqa: E731
         xk = g(Yi)
-        G = jax.jacfwd(g)(Yi)                                    # (K,3,P+4W,3)
         vel = lambda yy: jax.jvp(g, (yy,), (Ydi,))[1]             # noqa: E731
         curv = jax.jvp(vel, (Yi,), (Ydi,))[1]                    # g''[Ẏ, Ẏ]
-        return xk, jnp.einsum("kcpa,paq->kcq", G, JYi), curv + jnp.einsum("kcpa,pa->kc", G, bYi)
+        # J_kq = g'·J_Y and the bias g'·b_Y in one push-forward of J_Y's columns and b_Y
+        Jb = _along_q(g, Yi, jnp.concatenate([JYi, bYi[..., None]], -1))   # (K,3,nq+1)
+        return xk, Jb[..., :-1], curv + Jb[..., -1]
 
     return jax.vmap(one)(Y, JY, bY, Yd, mask, rng, dims, sid, model.mp_alpha[ix])
 

@@ -236,7 +236,10 @@ def _opensim_cyl_tangents(o, i, r, sigma, far, long_wrap, constrained):
     h2 = slide(r2, i[2], o[2])
     th = _angle_between(rad1[:2], rad2[:2])
     s_ax = jnp.where(rad1[0] * rad2[1] - rad1[1] * rad2[0] >= 0.0, 1.0, -1.0)
-    dth = jnp.where(long_wrap, -s_ax * (TWO_PI - th), s_ax * th)
+    # OpenSim 4.6 turns a long wrap by −(2π − θs) from r1, θs the *signed* short angle: the long way
+    # round when θs > 0, but the short way plus a full extra turn when θs < 0 (matched to 2e-15 on
+    # every long wrap of tests/test_wrapping_geometry; the "geodesic" method has the true path)
+    dth = jnp.where(long_wrap, s_ax * th - TWO_PI, s_ax * th)
     t1 = r * rad1 + jnp.array([0.0, 0.0, 1.0]) * h1
     t2 = r * rad2 + jnp.array([0.0, 0.0, 1.0]) * h2
     return t1, t2, th_r1, dth
@@ -260,11 +263,11 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap):
     """
     rad1 = jnp.stack([t1[0], t1[1], 0.0]) / r
     rad2 = jnp.stack([t2[0], t2[1], 0.0]) / r
-    th = jnp.arccos(jnp.clip(jnp.sum(rad1 * rad2) / (_safe_norm(rad1) * _safe_norm(rad2)), -1.0, 1.0))
+    # OpenSim 4.6's helix: signed angle θs about the axis, 2π − θs for a long wrap, turned by −1 there
+    th = jnp.arctan2(rad1[0] * rad2[1] - rad1[1] * rad2[0], jnp.sum(rad1 * rad2))
     th = jnp.where(long_wrap, TWO_PI - th, th)
     sense = jnp.where(long_wrap, -1.0, 1.0)
-    ax = _safe_unit(jnp.cross(rad1, rad2), jnp.array([0.0, 0.0, 1.0]))
-    perp = jnp.cross(ax, rad1)
+    perp = jnp.stack([-rad1[1], rad1[0], 0.0])     # e_z × rad1
 
     def spiral(z1, z2, t):
         phi = sense * t * th
@@ -289,7 +292,10 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap):
         p1 = jnp.stack([t1[0], t1[1], z1])
         p2 = jnp.stack([t2[0], t2[1], z2])
         ok1, z1n = slide(o, p1, spiral(z1, z2, tt))
-        ok2, z2n = slide(i, p2, spiral(z1, z2, 1.0 - tt))
+        # OpenSim 4.6 builds the second test point from the already slid r1 (its helix lambda reads r1
+        # by reference), with the old axial rise: same angle, shifted by z1n − z1
+        z1s = jnp.where(ok1, z1n, z1)
+        ok2, z2n = slide(i, p2, spiral(z1s, z1s + (z2 - z1), 1.0 - tt))
         redo = ~done & (n_seg >= 2.0) & (n_it < _ADJUST_ITERATIONS) & (ok1 | ok2)
         return (jnp.where(redo, z1n, z1), jnp.where(redo, z2n, z2), n_it + redo.astype(n_it.dtype),
                 done | ~redo, jnp.where(done, Lw, L_now))

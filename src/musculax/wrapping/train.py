@@ -29,7 +29,7 @@ import optax
 from tqdm.auto import tqdm
 
 from .data import generate_samples
-from .network import NetConfig, WrapNet, _canonical, apply, init, save
+from .network import NetConfig, WrapNet, apply, init, save
 
 
 class Dataset(NamedTuple):
