@@ -700,12 +700,7 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
                     props[c.tag] = vals[0] if len(vals) == 1 else vals
             wraps.append(WrapObject(w.get("name"), w.tag, body, tuple(R @ np.asarray(t) + p), _rot_to_xyz(Rw),
                                     doc.text(w, "quadrant", "all"), doc.flag(w, "active", True), props))
-    wrapped = [m for m in muscles if m.wraps]
-    if wraps or wrapped:
-        not_applied.append(
-            f"wrapping not yet applied: {len(wraps)} wrap objects "
-            f"({', '.join(f'{w.name} ({w.kind} on {w.body})' for w in wraps) or 'none'}); "
-            f"muscles {', '.join(m.name for m in wrapped) or 'none'} use their straight path-point path")
+    # wrap objects and PathWraps are only listed here; load_osim decides which it applies and reports the rest
 
     # ---- other model parts we do not represent
     for tag, what in (("ContactGeometrySet", "contact geometry"), ("ControllerSet", "controllers"),
@@ -954,7 +949,7 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
     """
     d = parse_osim(path, strict=strict)
     # wrapping is decided here (parse_osim only lists it): see _muscle_wraps
-    not_applied = [s for s in d.not_applied if not s.startswith("wrapping not yet applied")]
+    not_applied = list(d.not_applied)
     loadable = list(d.muscles)
     wraps_of, unwrapped = _muscle_wraps(d, loadable)
     if unwrapped:
