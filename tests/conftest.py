@@ -27,8 +27,7 @@ def pytest_configure(config):
 
 def unwrapped(model):
     """The model with its wrap objects ignored (every path its plain point polyline)."""
-    import dataclasses
-    return dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+    return mx.model.without_wraps(model)
 
 
 JOINT_KINDS = ["revolute", "prismatic", "universal", "spherical", "planar", "free", "weld", "custom"]

@@ -908,6 +908,12 @@ def _point_role(k, n):
 _CHECK_CACHE: dict = {}
 
 
+def without_wraps(model: Model) -> Model:
+    """The same model with its wrap objects ignored: every path is its plain path-point polyline
+    (OpenSim's wrap objects switched off). Shares all arrays with ``model``."""
+    return dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+
+
 def _compiled_once(fn, *args):
     """Run ``fn`` compiled with cheap backend optimisation (a one-off check), cached per structure and shapes."""
     leaves, tree = jax.tree_util.tree_flatten(args)
@@ -926,7 +932,7 @@ def _check_paths(model: Model):
 
     # A wrapped segment is never shorter than its chord, so the points alone decide whether two
     # coincide: check the plain polylines and keep the (costly to compile) wrapping out of loading.
-    plain = dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+    plain = without_wraps(model)
     L, seg = _compiled_once(muscle_lengths_and_segments, plain, plain.q_default)
     active = _compiled_once(path_activity_at, plain, plain.q_default)
     seg, active = np.asarray(seg), np.asarray(active)

@@ -230,15 +230,15 @@ def muscle_lengths(model, q):
     return _batch(lambda qq: muscle_lengths_and_segments(model, qq)[0], q)
 
 
+def _lengths_and_jacobian(model, q):
+    """``(L (nm,), J_Lq (nm, nq))`` at one configuration ``q`` (nq,)."""
+    return lengths_from_points(model, path_points(model, forward_kinematics(model, q)))
+
+
 @jax.jit
 def length_jacobian(model, q):
     """``J_Lq = ∂L/∂q`` (…, nm, nq)."""
-
-    def one(qq):
-        kin = forward_kinematics(model, qq)
-        return lengths_from_points(model, path_points(model, kin))[1]
-
-    return _batch(one, q)
+    return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q)
 
 
 @jax.jit
@@ -253,7 +253,7 @@ def lengths_and_moment_arms(model, q):
     :func:`muscle_lengths` and :func:`moment_arms`, which each evaluate them)."""
 
     def one(qq):
-        L, JL = lengths_from_points(model, path_points(model, forward_kinematics(model, qq)))
+        L, JL = _lengths_and_jacobian(model, qq)
         return L, -JL
 
     return _batch(one, q)
