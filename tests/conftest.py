@@ -22,6 +22,7 @@ def pytest_configure(config):
         return
     root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
     os.makedirs(root, exist_ok=True)
+    os.environ["MUSCULAX_CACHE_DIR"] = root   # the command line's default cache goes there too
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 

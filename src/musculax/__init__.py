@@ -2,7 +2,9 @@
 
 Pipeline: ``kinematics`` → ``paths`` (path points, mass points) → ``dynamics``
 → ``integrators``. A :class:`Model` is a static pytree; every algorithm is a
-pure JAX function of ``(model, state…)``. Float64 is enabled on import.
+pure JAX function of ``(model, state…)``; one evaluation fills a :class:`Data`
+record stage by stage (:mod:`musculax.forward`: ``fwd_position`` → ``fwd_velocity``
+→ ``fwd_actuation`` → ``fwd_acceleration``). Float64 is enabled on import.
 """
 
 import jax as _jax
@@ -57,7 +59,12 @@ from .dynamics import (  # noqa: E402
     total_energy,
 )
 from .dynamics.motion import inverse_dynamics_motion  # noqa: E402
-from .integrators import State, Trajectory, simulate  # noqa: E402
+from .data import Data, make_data  # noqa: E402
+from .forward import forward, fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity  # noqa: E402
+from .integrators import State, Trajectory, derivative, simulate  # noqa: E402
+from . import batch  # noqa: E402
+from .batch import simulate_batch  # noqa: E402
+from .cache import enable_compilation_cache  # noqa: E402
 from . import models  # noqa: E402
 from . import io  # noqa: E402
 from .io import load_osim  # noqa: E402
@@ -65,6 +72,8 @@ from .io import load_osim  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
+    "Data", "batch", "derivative", "enable_compilation_cache", "forward", "fwd_acceleration", "fwd_actuation",
+    "fwd_position", "fwd_velocity", "make_data", "simulate_batch",
     "Body", "ConditionalPathPoint", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "MovingPathPoint", "Multiplier", "Muscle",
     "MuscleWrap", "PathPoint", "PiecewisePolynomial", "Polynomial", "Product", "SimmSpline", "State", "Trajectory",

@@ -63,13 +63,33 @@ def run_id(model_path, motion_path, out_path, mass_kwargs=None, lowpass=None, ch
     return t.size
 
 
+def _compile_cache(no_cache: bool):
+    """The persistent compilation cache is on by default for the command line (musculax.cache)."""
+    import os
+
+    if no_cache or os.environ.get("MUSCULAX_NO_CACHE", "").strip() not in ("", "0"):
+        return None
+    from .cache import enable_compilation_cache
+
+    try:
+        return enable_compilation_cache()
+    except OSError as e:  # an unwritable cache folder must not stop the run
+        print(f"musculax: compilation cache disabled ({e})", file=sys.stderr)
+        return None
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    no_cache = "--no-cache" in argv
+    argv = [a for a in argv if a != "--no-cache"]
+    _compile_cache(no_cache)
     if argv[:1] == ["train-wrap"]:  # its own parser (musculax.wrapping.train) owns the options
         from .wrapping.train import main as train_main
 
         return train_main(argv[1:]) or 0
-    p = argparse.ArgumentParser(prog="musculax", description="Differentiable simulation of inertial musculotendons")
+    p = argparse.ArgumentParser(prog="musculax", description="Differentiable simulation of inertial musculotendons",
+                                epilog="Compiled programs are cached on disk (MUSCULAX_CACHE_DIR, default "
+                                       "~/.cache/musculax/jax); --no-cache or MUSCULAX_NO_CACHE=1 turns that off.")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("train-wrap", help="train a wrapping-surface network (musculax train-wrap --help)", add_help=False)
     d = sub.add_parser("demo", help="simulate the example arm with inertial and massless muscles; write a figure")

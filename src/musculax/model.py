@@ -200,7 +200,11 @@ class Muscle:
     weights ``weights`` (default equal). Hill-model parameters
     (``max_isometric_force`` N, ``optimal_fiber_length`` m,
     ``tendon_slack_length`` m, ``pennation_angle`` rad) are stored for the
-    muscle models; ``params`` keeps anything else.
+    muscle models; ``params`` keeps anything else. ``inertial``: whether the
+    mass points enter the dynamics (default: ``mass > 0``). Massless muscles
+    cost nothing in the mass matrix and bias; declare ``inertial=True`` to keep
+    a muscle of mass 0 in the inertial group, e.g. to differentiate with
+    respect to its mass at 0.
     """
 
     name: str
@@ -215,6 +219,7 @@ class Muscle:
     pennation_angle: float = 0.0
     params: Mapping = dataclasses.field(default_factory=dict)
     wraps: Sequence = ()
+    inertial: bool | None = None
 
 
 WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
@@ -319,15 +324,23 @@ class Model:
     wrap_groups: tuple = _static(default=())
     wrap_method: str = _static(default="geodesic")
     wrap_out_of_range: str = _static(default="warn")
-    # wrapped muscles built massless: the dynamics skips their (costly) wrapped mass points, so a
-    # mass given to them later by editing ``mp_mass`` is not seen by the mass matrix (rebuild instead)
-    wrap_massless: tuple = _static(default=())
     # studies only (docs/EXPERIMENTS.md): learned-mode J̇ q̇ terms to leave out, "eq24" (base rate from
     # a body-fixed point's velocity, supplement eq. 24) and/or "curvature" (the network's d/dt ∂N/∂x)
     wrap_ablation: tuple = _static(default=())
     # static cap on an ellipsoid's polyline arc segments (OpenSim's ⌊chord / 1 mm⌋): the chord between
     # tangent points is at most the largest diameter, so 2·max(semi-axes)/1 mm bounds it exactly
     wrap_arc_segments: int = _static(default=1)
+    # the static partition of the muscles (no cost for what is absent): per muscle its path kind
+    # ("straight": two points, METHOD §5.1; "polyline": path points, §5.2; "wrapped": §5.3), its
+    # number of path points and its special points ("conditional", "moving"); ``inertial`` the
+    # muscles whose mass points enter the dynamics (sorted indices). A muscle outside it carries no
+    # mass points through the dynamics: its ``mp_mass`` is not read there (see with_muscle_mass).
+    muscle_kinds: tuple = _static(default=())
+    muscle_points: tuple = _static(default=())
+    muscle_point_flags: tuple = _static(default=())
+    inertial: tuple = _static(default=())
+    # the coordinate map is not the identity (couplers or locked coordinates)
+    coupled: bool = _static(default=True)
 
     # ------------------------------------------------------------- sizes
     @property
@@ -350,13 +363,44 @@ class Model:
     def total_mass(self) -> float:
         return float(jnp.sum(self.body_mass) + jnp.sum(self.mp_mass))
 
-    def with_muscle_mass(self, mass) -> "Model":
-        """A copy whose muscles have total masses ``mass`` (nm,) kg, same point fractions and weights."""
+    def with_muscle_mass(self, mass, inertial=None) -> "Model":
+        """A copy whose muscles have total masses ``mass`` (nm,) kg, same point fractions and weights.
+
+        ``inertial``: the muscles whose mass points enter the dynamics, a sequence of names or
+        indices, or ``None``: those with ``mass > 0`` when ``mass`` is a concrete value, and every
+        muscle when it is traced (under ``jax.grad``/``jit``), so derivatives with respect to
+        the masses are exact at every value, 0 included.
+        """
+        try:
+            concrete = np.broadcast_to(np.asarray(mass, float), (self.n_muscles,))
+        except (TypeError, jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+            concrete = None
         mass = jnp.broadcast_to(jnp.asarray(mass, self.mp_mass.dtype), (self.n_muscles,))
         tot = jnp.sum(self.mp_mass, -1, keepdims=True)
         nk = jnp.sum(self.mp_alpha > 0, -1, keepdims=True)
         w = jnp.where(tot > 0, self.mp_mass / jnp.where(tot > 0, tot, 1.0), (self.mp_alpha > 0) / nk)
-        return dataclasses.replace(self, mp_mass=w * mass[:, None])
+        if inertial is None:
+            rows = range(self.n_muscles) if concrete is None else np.flatnonzero(concrete > 0)
+        else:
+            rows = [self.index("muscle", r) if isinstance(r, str) else int(r) for r in inertial]
+        return dataclasses.replace(self, mp_mass=w * mass[:, None], inertial=tuple(sorted(set(int(i) for i in rows))))
+
+    def with_inertial(self, muscles=None) -> "Model":
+        """A copy whose inertial group is ``muscles`` (names or indices; ``None``: all muscles).
+
+        Masses are unchanged; a muscle in the group with zero mass adds nothing to the dynamics
+        but keeps its mass-point terms (and their derivatives with respect to ``mp_mass``).
+        """
+        rows = range(self.n_muscles) if muscles is None else [
+            self.index("muscle", r) if isinstance(r, str) else int(r) for r in muscles]
+        return dataclasses.replace(self, inertial=tuple(sorted(set(int(i) for i in rows))))
+
+    def astype(self, dtype) -> "Model":
+        """A copy with every floating-point array cast to ``dtype`` (e.g. ``jnp.float32`` for throughput)."""
+        def cast(x):
+            return x.astype(dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x
+
+        return jax.tree_util.tree_map(cast, self)
 
     def index(self, kind: str, name: str) -> int:
         names = {"body": self.body_names, "coordinate": self.coordinate_names, "muscle": self.muscle_names}[kind]
@@ -704,6 +748,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     wrng = np.zeros((nm, W, P), bool)
     wsid = np.zeros((nm, W), np.int32)
     wgroups = {}
+    kinds_m, npts_m, pflags_m, inertial = [], [], [], []
     if wrap_method not in WRAP_METHODS:
         raise ModelError(f"unknown wrap_method {wrap_method!r}; known: {', '.join(WRAP_METHODS)}")
     for mi, m in enumerate(muscles):
@@ -714,6 +759,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         if len(m.path) < 2:
             raise ModelError(f"{where}: a path needs an origin and an insertion")
         moving = np.zeros(len(m.path), bool)
+        pflags = set()
         for k, pt in enumerate(m.path):
             if not isinstance(pt, (PathPoint, ConditionalPathPoint, MovingPathPoint)):
                 pt = PathPoint(*pt)
@@ -725,6 +771,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
             if isinstance(pt, MovingPathPoint):
                 moving[k] = True
                 flags.add("moving")
+                pflags.add("moving")
                 pl[mi, k] = _vec(pt.frame_translation, 3, f"{label} frame_translation")
                 mR[mi, k] = _vec(pt.frame_rotation, 9, f"{label} frame_rotation").reshape(3, 3)
                 if len(pt.functions) != 3 or len(pt.coordinates) != 3:
@@ -751,6 +798,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
                 if lo > hi:
                     raise ModelError(f"{label}: invalid range {tuple(pt.range)}")
                 flags.add("conditional")
+                pflags.add("conditional")
                 cc[mi, k], clo[mi, k], chi[mi, k] = cidx[pt.coordinate], lo, hi
             # coincident neighbours on one body have zero length in every pose
             if k and not moving[k - 1] and pb[mi, k] == pb[mi, k - 1] and np.allclose(pl[mi, k], pl[mi, k - 1], rtol=0, atol=1e-12):
@@ -772,6 +820,12 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
             raise ModelError(f"{where}: mass-point weights must be non-negative and sum to 1")
         alpha[mi, :nk] = a
         mpm[mi, :nk] = w * mass_m
+        if m.inertial not in (None, True, False):
+            raise ModelError(f"{where}: inertial must be None, True or False, got {m.inertial!r}")
+        if (mass_m > 0 if m.inertial is None else m.inertial):
+            inertial.append(mi)
+        if m.inertial is False and mass_m > 0:
+            raise ModelError(f"{where}: a muscle with mass {mass_m} kg cannot be declared non-inertial")
         hp = [m.max_isometric_force, m.optimal_fiber_length, m.tendon_slack_length, m.pennation_angle]
         if not all(np.isfinite(float(v)) for v in hp):
             raise ModelError(f"{where}: non-finite muscle parameter")
@@ -824,6 +878,9 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         if wraps:
             wgroups.setdefault((tuple(kinds), tuple(quads), "exact"), []).append(mi)
             flags.add("wrap")
+        kinds_m.append("wrapped" if wraps else "straight" if len(m.path) == 2 else "polyline")
+        npts_m.append(len(m.path))
+        pflags_m.append(tuple(sorted(pflags)))
 
     gravity = _vec(gravity, 3, "gravity")
     try:
@@ -878,7 +935,11 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         wrap_arc_segments=int(max([1] + [np.ceil(2.0 * wdims[i, w].max() / 1e-3) + 1
                                         for (ks, _, _), ix in wgroups.items()
                                         for w, k in enumerate(ks) if k == "ellipsoid" for i in ix])),
-        wrap_massless=tuple(int(i) for ix in wgroups.values() for i in ix if not np.any(mpm[i] > 0)),
+        muscle_kinds=tuple(kinds_m),
+        muscle_points=tuple(npts_m),
+        muscle_point_flags=tuple(pflags_m),
+        inertial=tuple(inertial),
+        coupled=bool(dependent) or any(c.locked for c in coords) or not all_names,
         wrap_method=wrap_method,
         body_names=tuple(body_names),
         coordinate_names=tuple(c.name for c in indep),
@@ -911,7 +972,10 @@ _CHECK_CACHE: dict = {}
 def without_wraps(model: Model) -> Model:
     """The same model with its wrap objects ignored: every path is its plain path-point polyline
     (OpenSim's wrap objects switched off). Shares all arrays with ``model``."""
-    return dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"))
+    kinds = tuple(("straight" if n == 2 else "polyline") if k == "wrapped" else k
+                  for k, n in zip(model.muscle_kinds, model.muscle_points))
+    return dataclasses.replace(model, path_flags=tuple(f for f in model.path_flags if f != "wrap"),
+                               wrap_groups=(), muscle_kinds=kinds)
 
 
 def _compiled_once(fn, *args):

@@ -101,34 +101,46 @@ def standard_axes(kind: str, coord_names: Sequence[str], axis):
     return rot, tra
 
 
-def joint_local(rot_axes, trans_axes, theta, theta_d, theta_dd):
-    """Joint transform, motion subspace and its rate, for all joints at once.
+def joint_transform(rot_axes, trans_axes, theta):
+    """Joint transforms and motion subspaces of all joints (position only).
 
-    Args (n joints): ``rot_axes``, ``trans_axes`` (n, 3, 3) rows are axes;
-    ``theta`` (n, 6) spatial values (3 angles, 3 translations), ``theta_d`` their
-    rates, ``theta_dd`` their second derivatives at zero independent acceleration.
-    Returns ``R`` (n,3,3), ``p`` (n,3) of Q (child frame M → parent frame F),
-    ``S`` (n,6,6) with relative twist ``φ_rel = S θ̇`` in M coordinates, and
-    ``S θ̈ + Ṡ θ̇`` (n, 6): the relative twist's rate at zero acceleration.
+    Args (n joints): ``rot_axes``, ``trans_axes`` (n, 3, 3) rows are axes; ``theta`` (n, 6)
+    spatial values (3 angles rad, 3 translations m). Returns ``R`` (n,3,3), ``p`` (n,3) of Q
+    (child frame M → parent frame F) and ``S`` (n,6,6) with relative twist ``φ_rel = S θ̇`` in M
+    coordinates: angular columns ``(R_{k+1} … R_3)ᵀ a_k``, linear columns ``Rᵀ b_k``.
     """
     r = [spatial.axis_angle(rot_axes[:, k], theta[:, k]) for k in range(3)]
-    R = r[0] @ r[1] @ r[2]
+    r23 = r[1] @ r[2]
+    R = r[0] @ r23
     p = jnp.einsum("nk,nki->ni", theta[:, 3:], trans_axes)
-    Rt = jnp.swapaxes(R, -1, -2)
-    # angular columns: col_k = (R_{k+1} … R_3)ᵀ a_k
     col3 = rot_axes[:, 2]
     col2 = spatial.matvec(jnp.swapaxes(r[2], -1, -2), rot_axes[:, 1])
-    col1 = spatial.matvec(jnp.swapaxes(r[1] @ r[2], -1, -2), rot_axes[:, 0])
+    col1 = spatial.matvec(jnp.swapaxes(r23, -1, -2), rot_axes[:, 0])
     cols = jnp.stack([col1, col2, col3], -1)  # (n, 3, 3) columns
-    lin = jnp.einsum("nij,nkj->nik", Rt, trans_axes)  # columns Rᵀ b_k
+    lin = jnp.einsum("nji,nkj->nik", R, trans_axes)  # columns Rᵀ b_k
     zero = jnp.zeros_like(cols)
     S = jnp.concatenate([jnp.concatenate([cols, zero], -1), jnp.concatenate([zero, lin], -1)], -2)
+    return R, p, S
+
+
+def joint_bias(S, theta_d, theta_dd):
+    """``S θ̈ + Ṡ θ̇`` (n, 6): the relative twist's rate at zero independent acceleration.
+
+    ``S`` from :func:`joint_transform`; ``theta_d`` (n, 6) rates, ``theta_dd`` second derivatives
+    at zero independent acceleration. ``d/dt col_k = −(Σ_{j>k} col_j θ̇_j) × col_k`` and
+    ``d/dt (Rᵀ b) = −ω × (Rᵀ b)``, so only S is needed.
+    """
+    cols, lin = S[:, :3, :3], S[:, 3:, 3:]
     rd = theta_d[:, :3]
     w = [cols[..., k] * rd[:, k : k + 1] for k in range(3)]  # ω contributions
     omega = w[0] + w[1] + w[2]
     v = spatial.matvec(lin, theta_d[:, 3:])
-    # d/dt col_k = −(Σ_{j>k} col_j ṙ_j) × col_k ;  d/dt (Rᵀ b) = −ω × (Rᵀ b)
     sd_w = -jnp.cross(w[1] + w[2], w[0]) - jnp.cross(w[2], w[1])
     sd_v = -jnp.cross(omega, v)
-    bias = spatial.matvec(S, theta_dd) + jnp.concatenate([sd_w, sd_v], -1)
-    return R, p, S, bias
+    return spatial.matvec(S, theta_dd) + jnp.concatenate([sd_w, sd_v], -1)
+
+
+def joint_local(rot_axes, trans_axes, theta, theta_d, theta_dd):
+    """:func:`joint_transform` and :func:`joint_bias` at once: ``R, p, S, S θ̈ + Ṡ θ̇``."""
+    R, p, S = joint_transform(rot_axes, trans_axes, theta)
+    return R, p, S, joint_bias(S, theta_d, theta_dd)

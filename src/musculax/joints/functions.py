@@ -363,6 +363,17 @@ def evaluate(table: FunctionTable, x, xd, xdd_bias):
     return y, jac, yd, ydd
 
 
+def evaluate_position(table: FunctionTable, x):
+    """Values (n_out,) and Jacobian ∂y/∂x (n_out, n_in) only (no rates), as :func:`evaluate`."""
+    v, dv, _ = _factor_values(table, x[table.slot])
+    P = v.shape[-1]
+    eye = jnp.eye(P, dtype=bool)
+    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)
+    g = table.scale[:, None] * dv * ex1
+    onehot = jax.nn.one_hot(table.slot, x.shape[0], dtype=x.dtype)
+    return table.scale * jnp.prod(v, -1), jnp.einsum("op,opi->oi", g, onehot)
+
+
 def evaluate_values(table: FunctionTable, x):
     """Values only, (n_out,)."""
     v, _, _ = _factor_values(table, x[table.slot])

@@ -1,10 +1,10 @@
 """Forward kinematics in reduced coordinates (METHOD §3).
 
-:func:`forward_kinematics` fills a :class:`Kinematics` record: every body's
-world transform, its twist ``φ_i`` (body coordinates), the Jacobian block
-``J_i`` of ``φ_m = J_mq q̇`` and ``J̇_i q̇``. Joint-local quantities are computed
-for all joints at once; the tree is then swept level by level (bodies of equal
-depth together), so the trace grows with the tree depth, not the body count.
+Two stages fill a :class:`Kinematics` record. :func:`kinematics_position` gives every body's
+world transform and the Jacobian block ``J_i`` of ``φ_m = J_mq q̇``; :func:`kinematics_velocity`
+adds the twists ``φ_i = J_i q̇`` (body coordinates) and ``J̇_i q̇``. Joint-local quantities are
+computed for all joints at once; the tree is then swept level by level (bodies of equal depth
+together), so the trace grows with the tree depth, not the body count.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import spatial
-from ..joints import joint_local
-from ..joints.functions import evaluate
+from ..joints import joint_bias, joint_transform
+from ..joints.functions import evaluate, evaluate_position
 
 
 @jax.tree_util.register_dataclass
@@ -25,38 +25,53 @@ from ..joints.functions import evaluate
 class Kinematics:
     """Kinematic quantities of all bodies (nb bodies, ground first).
 
-    ``R`` (nb,3,3) and ``p`` (nb,3): body → world; ``twist`` (nb,6) ``(ω, ν)``
-    in body coordinates; ``jac`` (nb,6,nq) with ``twist = jac @ q̇``;
-    ``bias`` (nb,6) ``= J̇_mq q̇``; ``q_all``, ``qd_all`` (nf,) all coordinates;
-    ``jac_all`` (nf,nq) ``= ∂q_all/∂q``; ``qdd_all`` (nf,) ``q̈_all`` at ``q̈ = 0``
+    Position stage: ``R`` (nb,3,3) and ``p`` (nb,3) body → world; ``jac`` (nb,6,nq) with
+    ``twist = jac @ q̇``; ``q_all`` (nf,) all coordinates and ``jac_all`` (nf,nq) ``= ∂q_all/∂q``;
+    ``ad`` (nb,6,6) ``Ad_{T_i⁻¹}`` (parent twist → child coordinates) and ``sq`` (nb,6,nq) the
+    joint's own twist Jacobian, kept for the velocity stage.
+    Velocity stage (``None`` before it): ``twist`` (nb,6) ``(ω, ν)`` in body coordinates;
+    ``bias`` (nb,6) ``= J̇_mq q̇``; ``qd_all`` (nf,); ``qdd_all`` (nf,) ``q̈_all`` at ``q̈ = 0``
     (the last two serve path points that move with dependent coordinates).
     """
 
     R: jax.Array
     p: jax.Array
-    twist: jax.Array
     jac: jax.Array
-    bias: jax.Array
     q_all: jax.Array
-    qd_all: jax.Array
     jac_all: jax.Array
-    qdd_all: jax.Array
+    ad: jax.Array
+    sq: jax.Array
+    twist: jax.Array | None = None
+    bias: jax.Array | None = None
+    qd_all: jax.Array | None = None
+    qdd_all: jax.Array | None = None
 
 
 def coordinates_all(model, q, qd=None):
     """All coordinates (independent, dependent, locked) from the independent ones.
 
     Returns ``(q_all, J_all_q, qd_all, qdd_all_bias)``: (nf,), (nf, nq), (nf,),
-    (nf,) where the last is d²q_all/dt² at q̈ = 0.
+    (nf,) where the last is d²q_all/dt² at q̈ = 0. Without couplers or locked
+    coordinates this is the identity, and no table is evaluated.
     """
     qd = jnp.zeros_like(q) if qd is None else qd
+    if not model.coupled:
+        return q, jnp.eye(model.nq, dtype=q.dtype), qd, jnp.zeros_like(q)
     if model.nq == 0:  # the table reads one dummy input
         q, qd = jnp.zeros(1, q.dtype), jnp.zeros(1, q.dtype)
     y, jac, yd, ydd = evaluate(model.coordinate_map, q, qd, jnp.zeros_like(q))
     return y, jac[:, : model.nq], yd, ydd
 
 
-_UNROLL_DEPTH = 4
+def _coordinates_position(model, q):
+    if not model.coupled:
+        return q, jnp.eye(model.nq, dtype=q.dtype)
+    qq = jnp.zeros(1, q.dtype) if model.nq == 0 else q
+    y, jac = evaluate_position(model.coordinate_map, qq)
+    return y, jac[:, : model.nq]
+
+
+_UNROLL_DEPTH = 8
 
 
 def _level_tables(model):
@@ -70,57 +85,115 @@ def _level_tables(model):
     return lv, parents[lv]
 
 
-def forward_kinematics(model, q, qd=None) -> Kinematics:
-    """Body transforms, twists, ``J_mq`` and ``J̇_mq q̇`` at ``(q, q̇)`` (nq,) each."""
-    q = jnp.asarray(q, model.body_mass.dtype)
-    qd = jnp.zeros_like(q) if qd is None else jnp.asarray(qd, q.dtype)
-    nb, nq = model.nb, model.nq
-    qa, ja, qda, qdda = coordinates_all(model, q, qd)
-    th, jth, thd, thdd = evaluate(model.spatial_map, qa, qda, qdda)
-    dtheta = (jth @ ja).reshape(nb, 6, nq)  # ∂θ/∂q
-    th, thd, thdd = th.reshape(nb, 6), thd.reshape(nb, 6), thdd.reshape(nb, 6)
+def _sweep(model, level, root):
+    """Sweep the tree root first: ``level(parent_values, idx) → child values`` for each depth level.
 
-    QR, Qp, S, Sbias = joint_local(model.rot_axes, model.trans_axes, th, thd, thdd)
+    ``root`` is a tuple of ground's values (…); every level maps its parents' values (w, …)
+    (gathered from the level above, ground for the first) and its static body indices ``idx``
+    (w,) to its bodies' values. Returns the tuple of (nb, …) arrays in body order, ground first.
+    Shallow trees (≤ :data:`_UNROLL_DEPTH` levels) are unrolled with static gathers only (no
+    scatters: fewer, fusible kernels); deeper ones run one scan body over levels padded to a
+    common width with a scratch row, so the trace does not grow with the tree.
+    """
+    nb = model.nb
+    levels = model.levels
+    if len(levels) <= _UNROLL_DEPTH:
+        parent = model.parent_tuple
+        where = {0: (0, 0)}                      # body → (level, position); level 0 is ground
+        outs = [tuple(r[None] for r in root)]
+        for d, idx in enumerate(levels, start=1):
+            for k, b in enumerate(idx):
+                where[b] = (d, k)
+            par = [where[parent[b]] for b in idx]
+            prev = [outs[lv_] for lv_ in sorted({lv_ for lv_, _ in par})]
+            if len({lv_ for lv_, _ in par}) == 1:
+                lv0 = par[0][0]
+                pos = np.asarray([k for _, k in par])
+                pv = tuple(v[pos] for v in outs[lv0])
+            else:  # parents on several levels: gather from their concatenation
+                offs = np.cumsum([0] + [outs[lv_][0].shape[0] for lv_ in range(d)])
+                pos = np.asarray([offs[lv_] + k for lv_, k in par])
+                pv = tuple(jnp.concatenate([outs[lv_][f] for lv_ in range(d)])[pos] for f in range(len(root)))
+            del prev
+            outs.append(level(pv, np.asarray(idx)))
+        order = [0] + [b for idx in levels for b in idx]
+        perm = np.argsort(np.asarray(order))
+        return tuple(jnp.concatenate([o[f] for o in outs])[perm] for f in range(len(root)))
+    lv, par_tab = _level_tables(model)
+    carry = tuple(jnp.broadcast_to(r, (nb + 1,) + r.shape) for r in root)
+
+    def body(c, rows):
+        idx, par = rows
+        vals = level(tuple(x[par] for x in c), idx)
+        return tuple(x.at[idx].set(v) for x, v in zip(c, vals)), None
+
+    carry, _ = jax.lax.scan(body, carry, (jnp.asarray(lv), jnp.asarray(par_tab)))
+    return tuple(x[:nb] for x in carry)
+
+
+def _pad(x):
+    return jnp.concatenate([x, x[:1]])  # scratch row for padded level entries (scan path)
+
+
+def kinematics_position(model, q) -> Kinematics:
+    """Position stage: body transforms and ``J_mq`` at ``q`` (nq,); velocity fields are ``None``."""
+    q = jnp.asarray(q, model.body_mass.dtype)
+    nb, nq = model.nb, model.nq
+    qa, ja = _coordinates_position(model, q)
+    th, jth = evaluate_position(model.spatial_map, qa)
+    dtheta = (jth @ ja).reshape(nb, 6, nq)  # ∂θ/∂q
+    QR, Qp, S = joint_transform(model.rot_axes, model.trans_axes, th.reshape(nb, 6))
     # child body in parent body: T = X Q C⁻¹
     CiR, Cip = spatial.inverse(model.child_frame_R, model.child_frame_p)
     TR, Tp = spatial.compose(*spatial.compose(model.parent_frame_R, model.parent_frame_p, QR, Qp), CiR, Cip)
-    Ad_Tinv = spatial.adjoint(*spatial.inverse(TR, Tp))  # parent twist -> child coords
+    Ad = spatial.adjoint(*spatial.inverse(TR, Tp))  # parent twist -> child coords
     Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)  # joint frame M -> child coords
-    psi = spatial.matvec(Ad_C, spatial.matvec(S, thd))  # relative twist in child coords
     Sq = Ad_C @ S @ dtheta  # (nb, 6, nq)
-    psid = spatial.matvec(Ad_C, Sbias)
+    TRp, Tpp, Adp, Sqp = map(_pad, (TR, Tp, Ad, Sq))
 
-    # Sweep the tree one depth level at a time. Levels are padded to a common width
-    # with a scratch row (index nb), so one scan body serves every depth and the
-    # trace does not grow with the tree; shallow trees are unrolled.
-    lv, par_tab = _level_tables(model)
-    R = jnp.broadcast_to(jnp.eye(3, dtype=q.dtype), (nb + 1, 3, 3))
-    p = jnp.zeros((nb + 1, 3), q.dtype)
-    tw = jnp.zeros((nb + 1, 6), q.dtype)
-    J = jnp.zeros((nb + 1, 6, nq), q.dtype)
-    a = jnp.zeros((nb + 1, 6), q.dtype)
-    pad = lambda x: jnp.concatenate([x, x[:1]])  # noqa: E731  scratch row for padding
-    TR, Tp, Ad_Tinv, psi, Sq, psid = map(pad, (TR, Tp, Ad_Tinv, psi, Sq, psid))
+    def level(pv, idx):
+        Rp, pp, Jp = pv
+        return Rp @ TRp[idx], spatial.matvec(Rp, Tpp[idx]) + pp, Adp[idx] @ Jp + Sqp[idx]
 
-    def level(carry, rows):
-        R, p, tw, J, a = carry
-        idx, par = rows
-        Ad = Ad_Tinv[idx]
-        tp = spatial.matvec(Ad, tw[par])
-        R = R.at[idx].set(R[par] @ TR[idx])
-        p = p.at[idx].set(spatial.matvec(R[par], Tp[idx]) + p[par])
-        tw = tw.at[idx].set(tp + psi[idx])
-        J = J.at[idx].set(Ad @ J[par] + Sq[idx])
-        # d/dt Ad_{T⁻¹} = −ad_ψ Ad_{T⁻¹}
-        a = a.at[idx].set(spatial.matvec(Ad, a[par]) - spatial.matvec(spatial.ad(psi[idx]), tp) + psid[idx])
-        return (R, p, tw, J, a), None
+    root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, q.dtype), jnp.zeros((6, nq), q.dtype))
+    R, p, J = _sweep(model, level, root)
+    return Kinematics(R, p, J, qa, ja, Ad, Sq)
 
-    carry = (R, p, tw, J, a)
-    if len(lv):
-        carry, _ = jax.lax.scan(level, carry, (jnp.asarray(lv), jnp.asarray(par_tab)),
-                                unroll=len(lv) <= _UNROLL_DEPTH)
-    R, p, tw, J, a = (x[:nb] for x in carry)
-    return Kinematics(R, p, tw, J, a, qa, qda, ja, qdda)
+
+def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
+    """Velocity stage: twists ``φ_i = J_i q̇`` and ``J̇_mq q̇`` from a position-stage record.
+
+    Per body ``J̇_i q̇ = Ad_{T_i⁻¹} J̇_par q̇ − ad_ψ (Ad_{T_i⁻¹} φ_par) + ψ̇_i`` (``ψ_i = S_q,i q̇`` the
+    joint's own twist, ``d/dt Ad_{T⁻¹} = −ad_ψ Ad_{T⁻¹}``): the per-body terms are local, and the
+    recursion is a linear sweep.
+    """
+    q = jnp.asarray(q, model.body_mass.dtype)
+    qd = jnp.asarray(qd, q.dtype)
+    nb = model.nb
+    _, _, qda, qdda = coordinates_all(model, q, qd)
+    th, _, thd, thdd = evaluate(model.spatial_map, kin.q_all, qda, qdda)
+    # the joint subspace S is recomputed from θ (cheap, and XLA shares it with the position stage)
+    _, _, Sj = joint_transform(model.rot_axes, model.trans_axes, th.reshape(nb, 6))
+    Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)
+    psid = spatial.matvec(Ad_C, joint_bias(Sj, thd.reshape(nb, 6), thdd.reshape(nb, 6)))
+    tw = jnp.einsum("bjq,q->bj", kin.jac, qd)
+    psi = jnp.einsum("bjq,q->bj", kin.sq, qd)
+    tp = tw - psi  # Ad_{T⁻¹} φ_par
+    c = psid - spatial.matvec(spatial.ad(psi), tp)
+    Adp, cp = _pad(kin.ad), _pad(c)
+
+    def level(pv, idx):
+        return (spatial.matvec(Adp[idx], pv[0]) + cp[idx],)
+
+    (a,) = _sweep(model, level, (jnp.zeros(6, q.dtype),))
+    return dataclasses.replace(kin, twist=tw, bias=a, qd_all=qda, qdd_all=qdda)
+
+
+def forward_kinematics(model, q, qd=None) -> Kinematics:
+    """Both stages: body transforms, twists, ``J_mq`` and ``J̇_mq q̇`` at ``(q, q̇)`` (nq,) each."""
+    q = jnp.asarray(q, model.body_mass.dtype)
+    qd = jnp.zeros_like(q) if qd is None else jnp.asarray(qd, q.dtype)
+    return kinematics_velocity(model, kinematics_position(model, q), q, qd)
 
 
 @jax.jit
@@ -130,7 +203,7 @@ def body_transforms(model, q):
     Accepts leading batch dimensions on ``q`` (…, nq).
     """
     def one(qq):
-        k = forward_kinematics(model, qq)
+        k = kinematics_position(model, qq)
         return k.R, k.p
 
     return _batch(one, q)

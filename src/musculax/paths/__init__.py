@@ -1,10 +1,16 @@
 """Musculotendon paths: path-point kinematics, lengths, moment arms, mass points.
 
 Stage 2 of the pipeline (METHOD §4–§5): from a :class:`~musculax.kinematics.Kinematics`
-record, the world positions of every muscle's path points and their
-Jacobians, then the muscle lengths ``L(q)``, ``J_Lq`` and the mass points
-``x_k``, ``J_kq``, ``J̇_kq q̇`` of all muscles at once (padded arrays, no loop
-over muscles).
+record, the world positions of every muscle's path points and their Jacobians (and, once the
+kinematics has its velocity stage, their ``J̇ q̇``), then the muscle lengths ``L(q)``, ``J_Lq``
+and the mass points ``x_k``, ``J_kq``, ``J̇_kq q̇``, all muscles of a kind at once (padded
+arrays, no loop over muscles).
+
+No cost for what is absent: muscles are partitioned statically by path kind
+(``model.muscle_kinds``: straight, polyline, wrapped) and :func:`muscle_subset` gives the
+sub-model of some of them, padded only to their own number of path points, wrap slots and
+special points. :func:`path_lengths` evaluates each kind once; the dynamics asks only for the
+inertial muscles' mass points (``model.inertial``).
 
 Special path points (OpenSim's): a *moving* point's body-frame location is a
 function of coordinates (:class:`~musculax.model.MovingPathPoint`), which adds
@@ -23,73 +29,116 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import spatial
-from ..joints.functions import evaluate_univariate
-from ..kinematics import Kinematics, _batch, forward_kinematics
+from ..joints.functions import FunctionTable, evaluate_univariate
+from ..kinematics import Kinematics, _batch, forward_kinematics, kinematics_position
+from .points import PointSet, body_points
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
-from .wrapped import wrapped_lengths, wrapped_mass_points, wrapped_positions
+from .wrapped import wrapped_lengths, wrapped_mass_points, wrapped_points, wrapped_positions
 
 MASS_POINT_METHODS = ("analytic", "autodiff")
-
+MUSCLE_KINDS = ("straight", "polyline", "wrapped")
 
 CONDITIONAL_TOLERANCE = 1e-5  # rad or m: OpenSim's ConditionalPathPoint::isActive slack on both bounds
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class PointSet:
-    """World kinematics of a set of points, leading shape (nm, n).
+# ------------------------------------------------------------------ muscle subsets
+def kind_rows(model, rows=None):
+    """``[(kind, rows)]`` (static tuples of muscle indices, ascending) of ``rows`` (default: all), by path kind."""
+    rows = range(model.n_muscles) if rows is None else rows
+    out = []
+    for kind in MUSCLE_KINDS:
+        r = tuple(int(i) for i in rows if model.muscle_kinds[i] == kind)
+        if r:
+            out.append((kind, r))
+    return out
 
-    ``x`` (…,3) positions; ``jac`` (…,3,nq) with ``ẋ = jac q̇``; ``bias`` (…,3) ``= J̇ q̇``.
-    ``mask`` (nm, n) bool, for path points only: the points that are part of the
-    path now (active ones first, see :func:`path_points`); ``None`` otherwise.
-    ``wrap``, for path points of models with wrapped muscles only: ``(surface, in_range)``,
-    the PointSet (nm, 4W) of each muscle's surface-frame points (per wrap slot: origin,
-    origin + e_x, + e_y, + e_z) and the (nm, W, n) bool PathWrap ranges in the order of ``x``.
+
+def _take_table(table: FunctionTable, idx):
+    return jax.tree_util.tree_map(lambda a: a[idx], table)
+
+
+def muscle_subset(model, rows):
+    """The model restricted to the muscles ``rows`` (static sequence of indices, ascending).
+
+    Muscle arrays are gathered and padded only to what the subset needs (path points, wrap
+    slots); static metadata (names, kinds, flags, wrap groups, inertial set) is remapped. Bodies
+    and joints are shared, so kinematics records of ``model`` serve the subset. Gradients with
+    respect to the model's muscle arrays flow through the gathers.
     """
+    rows = tuple(int(i) for i in rows)
+    nm = model.n_muscles
+    if rows == tuple(range(nm)) and max(model.muscle_points, default=2) == model.path_mask.shape[1]:
+        return model
+    ix = np.asarray(rows, np.int64).reshape(-1)
+    P0, W0 = model.path_mask.shape[1], model.wrap_body.shape[1]
+    P = max([2] + [model.muscle_points[i] for i in rows])
+    pos = {m: k for k, m in enumerate(rows)}
+    groups, W = [], 1
+    for kinds, quads, mode, members in model.wrap_groups:
+        mem = tuple(pos[i] for i in members if i in pos)
+        if mem:
+            groups.append((kinds, quads, mode, mem))
+            W = max(W, len(kinds))
+    W = min(W, W0)
+    flags = set()
+    for i in rows:
+        flags.update(model.muscle_point_flags[i])
+    if groups:
+        flags.add("wrap")
+    mrows = (((ix[:, None] * P0 + np.arange(P)[None]) * 3)[..., None] + np.arange(3)).reshape(-1)
+    t = lambda a: a[ix][:, :P]  # noqa: E731
+    return dataclasses.replace(
+        model,
+        path_body=t(model.path_body), path_location=t(model.path_location), path_mask=t(model.path_mask),
+        path_cond_coord=t(model.path_cond_coord), path_cond_lower=t(model.path_cond_lower),
+        path_cond_upper=t(model.path_cond_upper), path_move_R=t(model.path_move_R),
+        path_move_coord=t(model.path_move_coord), path_move_lower=t(model.path_move_lower),
+        path_move_upper=t(model.path_move_upper), path_move_fn=_take_table(model.path_move_fn, mrows),
+        mp_alpha=model.mp_alpha[ix], mp_mass=model.mp_mass[ix],
+        max_isometric_force=model.max_isometric_force[ix], optimal_fiber_length=model.optimal_fiber_length[ix],
+        tendon_slack_length=model.tendon_slack_length[ix], pennation_angle=model.pennation_angle[ix],
+        wrap_body=model.wrap_body[ix][:, :W], wrap_frame=model.wrap_frame[ix][:, :W],
+        wrap_dims=model.wrap_dims[ix][:, :W], wrap_range=model.wrap_range[ix][:, :W, :P],
+        wrap_surface_id=model.wrap_surface_id[ix][:, :W],
+        muscle_names=tuple(model.muscle_names[i] for i in rows),
+        muscle_kinds=tuple(model.muscle_kinds[i] for i in rows),
+        muscle_points=tuple(model.muscle_points[i] for i in rows),
+        muscle_point_flags=tuple(model.muscle_point_flags[i] for i in rows),
+        inertial=tuple(pos[i] for i in model.inertial if i in pos),
+        wrap_groups=tuple(groups), path_flags=tuple(sorted(flags)),
+    )
 
-    x: jax.Array
-    jac: jax.Array
-    bias: jax.Array
-    mask: jax.Array | None = None
-    wrap: tuple | None = None
 
-
-def body_points(kin: Kinematics, body, local) -> PointSet:
-    """Kinematics of points fixed on bodies: ``body`` (…) int, ``local`` (…, 3) body coordinates.
-
-    ``ẋ = R Γ(x) J_i q̇`` (METHOD §2) and its rate from ``Ṙ = R[ω]``.
-    """
-    R = kin.R[body]
-    x = spatial.matvec(R, local) + kin.p[body]
-    jac = R @ spatial.gamma(local) @ kin.jac[body]
-    bias = spatial.point_bias_acceleration(R, local, kin.twist[body], kin.bias[body])
-    return PointSet(x, jac, bias)
-
-
+# ------------------------------------------------------------------ path points
 def _moving_locations(model, kin: Kinematics):
     """Body-frame locations of all path points and their derivatives (moving points, METHOD §5.2 ext.).
 
     A moving point's location is ``l = l₀ + R_F f(c)``, ``f_a`` a function of
     the coordinate ``c_a = clamp(q_all[i_a], lo_a, hi_a)`` (OpenSim clamps to the
     coordinate's range: outside it the point stands still). Returns ``l`` (nm,P,3) m,
-    ``∂l/∂q`` (nm,P,3,nq), ``l̇`` (nm,P,3) and ``l̈`` at ``q̈ = 0`` (nm,P,3).
-    Fixed points have ``R_F = 0``: ``l = l₀`` and all derivatives vanish.
+    ``∂l/∂q`` (nm,P,3,nq), and with the kinematics' velocity stage ``l̇`` (nm,P,3) and ``l̈``
+    at ``q̈ = 0`` (nm,P,3) (else ``None``). Fixed points have ``R_F = 0``: ``l = l₀`` and all
+    derivatives vanish.
     """
     nm, P = model.path_body.shape
     i = model.path_move_coord
     qa = kin.q_all[i]
     inside = (qa >= model.path_move_lower) & (qa <= model.path_move_upper)
     c = jnp.clip(qa, model.path_move_lower, model.path_move_upper)
-    cd = jnp.where(inside, kin.qd_all[i], 0.0)
-    cdd = jnp.where(inside, kin.qdd_all[i], 0.0)
+    vel = kin.qd_all is not None
+    cd = jnp.where(inside, kin.qd_all[i], 0.0) if vel else jnp.zeros_like(c)
+    cdd = jnp.where(inside, kin.qdd_all[i], 0.0) if vel else jnp.zeros_like(c)
     f, df, fd, fdd = (v.reshape(nm, P, 3) for v in
                       evaluate_univariate(model.path_move_fn, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
     dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (nm,P,3,nq)
     Rf = model.path_move_R
     loc = model.path_location + spatial.matvec(Rf, f)
+    if not vel:
+        return loc, Rf @ dfdq, None, None
     return loc, Rf @ dfdq, spatial.matvec(Rf, fd), spatial.matvec(Rf, fdd)
 
 
@@ -108,7 +157,7 @@ def path_activity(model, kin: Kinematics):
 
 def path_activity_at(model, q):
     """:func:`path_activity` at ``q`` (nq,)."""
-    return path_activity(model, forward_kinematics(model, q))
+    return path_activity(model, kinematics_position(model, q))
 
 
 def _path_kinematics(model, kin: Kinematics):
@@ -116,7 +165,8 @@ def _path_kinematics(model, kin: Kinematics):
 
     Moving points add ``R ∂l/∂q`` to the Jacobian, ``R l̇`` to the velocity and
     ``R (2 ω × l̇ + l̈)`` to ``J̇ q̇`` (``ω`` body angular velocity; from
-    ``ẍ = d²/dt² (p + R l)`` with ``Ṙ = R[ω]``).
+    ``ẍ = d²/dt² (p + R l)`` with ``Ṙ = R[ω]``). Velocities and ``J̇ q̇`` need the
+    kinematics' velocity stage (else ``None``).
 
     Conditional points: inactive points are moved behind the active ones by a
     stable argsort of the activity, so every consumer (lengths, Type II chain,
@@ -127,26 +177,32 @@ def _path_kinematics(model, kin: Kinematics):
     muscles) the mass points and mass matrix jump, as in OpenSim.
     """
     b = model.path_body
-    R, tw = kin.R[b], kin.twist[b]
+    R = kin.R[b]
+    vel = kin.twist is not None
     if "moving" in model.path_flags:
         loc, dloc, locd, locdd = _moving_locations(model, kin)
         pts = body_points(kin, b, loc)
-        w = tw[..., :3]
-        pts = PointSet(pts.x, pts.jac + R @ dloc,
-                       pts.bias + spatial.matvec(R, 2.0 * jnp.cross(w, locd) + locdd))
-        xd = spatial.point_velocity(R, loc, tw) + spatial.matvec(R, locd)
+        bias, xd = None, None
+        if vel:
+            tw = kin.twist[b]
+            bias = pts.bias + spatial.matvec(R, 2.0 * jnp.cross(tw[..., :3], locd) + locdd)
+            xd = spatial.point_velocity(R, loc, tw) + spatial.matvec(R, locd)
+        pts = PointSet(pts.x, pts.jac + R @ dloc, bias)
     else:
         pts = body_points(kin, b, model.path_location)
-        xd = spatial.point_velocity(R, model.path_location, tw)
+        xd = spatial.point_velocity(R, model.path_location, kin.twist[b]) if vel else None
     active = path_activity(model, kin)
     if "conditional" not in model.path_flags:
         return PointSet(pts.x, pts.jac, pts.bias, active, _surface_points(model, kin, None)), xd
     order = jnp.argsort(~active, axis=1, stable=True)  # active first, original order kept
 
     def take(a):
+        if a is None:
+            return None
         return jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
 
-    return PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, order)), take(xd)
+    return (PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, order)),
+            take(xd))
 
 
 def _surface_frame_points(model):
@@ -154,6 +210,12 @@ def _surface_frame_points(model):
     nm, W = model.wrap_body.shape
     b = jnp.broadcast_to(model.wrap_body[:, :, None], (nm, W, 4)).reshape(nm, 4 * W)
     return b, model.wrap_frame.reshape(nm, 4 * W, 3)
+
+
+def surface_point_velocities(model, kin: Kinematics):
+    """World velocities (nm, 4W, 3) of every wrap slot's surface-frame points (velocity stage)."""
+    b, loc = _surface_frame_points(model)
+    return spatial.point_velocity(kin.R[b], loc, kin.twist[b])
 
 
 def _surface_points(model, kin: Kinematics, order):
@@ -184,6 +246,7 @@ def path_point_velocities(model, kin: Kinematics):
     return _path_kinematics(model, kin)[1]
 
 
+# ------------------------------------------------------------------ lengths
 def _mask(model, pts: PointSet):
     return model.path_mask if pts.mask is None else pts.mask
 
@@ -200,14 +263,34 @@ def _segments(mask, x):
     return d, jnp.where(pos, lsafe, 0.0), pos
 
 
-def lengths_from_points(model, pts: PointSet):
-    """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq), ``L̇ = J_Lq q̇``, over the active points."""
+def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
+    """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq) (``None`` unless ``jacobian``),
+    ``L̇ = J_Lq q̇``, over the active points (METHOD §6); wrapped rows from :mod:`.wrapped`."""
     d, l, valid = _segments(_mask(model, pts), pts.x)
-    u = jnp.where(valid[..., None], d / jnp.where(valid, l, 1.0)[..., None], 0.0)
-    dj = pts.jac[:, 1:] - pts.jac[:, :-1]
-    L, JL = jnp.sum(l, -1), jnp.einsum("msi,msiq->mq", u, dj)
+    L, JL = jnp.sum(l, -1), None
+    if jacobian:
+        u = jnp.where(valid[..., None], d / jnp.where(valid, l, 1.0)[..., None], 0.0)
+        JL = jnp.einsum("msi,msiq->mq", u, pts.jac[:, 1:] - pts.jac[:, :-1])
     if "wrap" in model.path_flags:  # Type III rows (METHOD §5.3, exact mode)
         L, JL = wrapped_lengths(model, pts, L, JL)
+    return L, JL
+
+
+def path_lengths(model, kin: Kinematics, jacobian: bool = True):
+    """``(L (nm,) m, J_Lq (nm, nq) or None)`` of all muscles, each path kind evaluated once on its own
+    sub-model (:func:`muscle_subset`)."""
+    groups = kind_rows(model)
+    parts = [(rows, lengths_from_points(sub := muscle_subset(model, rows), path_points(sub, kin), jacobian))
+             for _, rows in groups]
+    if len(parts) == 1:
+        return parts[0][1]
+    L = jnp.zeros(model.n_muscles, kin.p.dtype)
+    JL = jnp.zeros((model.n_muscles, model.nq), kin.p.dtype) if jacobian else None
+    for rows, (Ls, Js) in parts:
+        ix = np.asarray(rows)
+        L = L.at[ix].set(Ls)
+        if jacobian:
+            JL = JL.at[ix].set(Js)
     return L, JL
 
 
@@ -215,7 +298,7 @@ def muscle_lengths_and_segments(model, q):
     """``(L (nm,), segment lengths (nm, P-1))`` at ``q`` (positions only).
 
     Segment ``k`` joins the ``k``-th and ``k+1``-th *active* points (see :func:`path_points`)."""
-    kin = forward_kinematics(model, q)
+    kin = kinematics_position(model, q)
     pts = path_points(model, kin)
     _, l, _ = _segments(pts.mask, pts.x)
     L = jnp.sum(l, -1)
@@ -227,12 +310,12 @@ def muscle_lengths_and_segments(model, q):
 @jax.jit
 def muscle_lengths(model, q):
     """Path lengths of all muscles, (…, nm) m. Accepts leading batch dimensions."""
-    return _batch(lambda qq: muscle_lengths_and_segments(model, qq)[0], q)
+    return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q)
 
 
 def _lengths_and_jacobian(model, q):
     """``(L (nm,), J_Lq (nm, nq))`` at one configuration ``q`` (nq,)."""
-    return lengths_from_points(model, path_points(model, forward_kinematics(model, q)))
+    return path_lengths(model, kinematics_position(model, q))
 
 
 @jax.jit
@@ -259,6 +342,29 @@ def lengths_and_moment_arms(model, q):
     return _batch(one, q)
 
 
+# ------------------------------------------------------------------ mass points
+def kind_mass_points(model, kind, kin: Kinematics, method: str | None = None, jacobian: bool = True) -> PointSet:
+    """Mass points (n, K) of a sub-model whose muscles are all of path ``kind`` (METHOD §4–§5).
+
+    ``x_k``, ``J_kq`` (unless ``jacobian`` is False: the velocity stage, which has it already),
+    and ``J̇_kq q̇`` when ``kin`` has its velocity stage. "straight": the
+    Type I blend (§5.1); "polyline": the Type II chain of :mod:`.viapoints`, ``method``
+    "analytic" (supplement eqs. 1–21) or "autodiff" (of the closed form, §5.2), default
+    ``model.mass_point_method``; "wrapped": :mod:`.wrapped` (exact or learned mode).
+    """
+    pts, xd = _path_kinematics(model, kin)
+    if kind == "straight":
+        return straight_mass_points(model.mp_alpha, pts)
+    if kind == "polyline":
+        method = method or model.mass_point_method
+        if method not in MASS_POINT_METHODS:
+            raise ValueError(f"unknown mass-point method {method!r}; known: {', '.join(MASS_POINT_METHODS)}")
+        fn = viapoint_mass_points if method == "analytic" else autodiff_mass_points
+        return fn(pts.mask, model.mp_alpha, pts, xd, jacobian)
+    xd_s = surface_point_velocities(model, kin) if xd is not None else None
+    return wrapped_points(model, kin, pts, xd, xd_s, jacobian)
+
+
 def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless: bool = False) -> PointSet:
     """Mass-point kinematics of all muscles, (nm, K): ``x_k``, ``J_kq``, ``J̇_kq q̇`` (METHOD §4–§5).
 
@@ -268,9 +374,12 @@ def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless
     §5.2); default ``model.mass_point_method``. Both give the same numbers to
     rounding; docs/BENCHMARKS.md says which is faster. Wrapped (Type III)
     muscles: :mod:`.wrapped` (exact or learned mode); ``skip_massless`` leaves
-    the rows of wrapped muscles built massless as their unwrapped chain (they
-    carry no mass; the dynamics uses this).
+    the rows of wrapped muscles outside the inertial group as their unwrapped
+    chain (the dynamics never reads them). The dynamics itself evaluates each
+    kind of inertial muscle on its own (:func:`kind_mass_points`).
     """
+    if kin.twist is None:
+        raise ValueError("mass_points needs the kinematics' velocity stage (forward_kinematics with qd)")
     pts, xd = _path_kinematics(model, kin)
     if model.path_mask.shape[1] == 2:
         mp = straight_mass_points(model.mp_alpha, pts)
@@ -283,9 +392,7 @@ def mass_points(model, kin: Kinematics, method: str | None = None, skip_massless
         mp = fn(pts.mask, model.mp_alpha, pts, xd)
     if "wrap" in model.path_flags:
         # Type III rows: exact (autodiff of the library) or learned (METHOD §5.3 composition)
-        b, loc = _surface_frame_points(model)
-        xd_s = spatial.point_velocity(kin.R[b], loc, kin.twist[b])
-        mp = wrapped_mass_points(model, kin, pts, xd, xd_s, mp, skip_massless)
+        mp = wrapped_mass_points(model, kin, pts, xd, surface_point_velocities(model, kin), mp, skip_massless)
     return mp
 
 
@@ -306,7 +413,7 @@ def mass_point_x(model, kin: Kinematics):
 @jax.jit
 def closed_form_mass_points(model, q):
     """Mass-point positions (…, nm, K, 3) m by the closed form: each at arc-length fraction α_k of its path (METHOD §5.2)."""
-    return _batch(lambda qq: mass_point_x(model, forward_kinematics(model, qq)), q)
+    return _batch(lambda qq: mass_point_x(model, kinematics_position(model, qq)), q)
 
 
 @jax.jit
@@ -319,3 +426,12 @@ def mass_point_positions(model, q):
     the Jacobian chain, which keeps position-only autodiff cheap.
     """
     return closed_form_mass_points(model, q)
+
+
+__all__ = [
+    "CONDITIONAL_TOLERANCE", "MASS_POINT_METHODS", "MUSCLE_KINDS", "PointSet", "body_points", "closed_form_mass_points",
+    "forward_kinematics", "kind_mass_points", "kind_rows", "length_jacobian", "lengths_and_moment_arms",
+    "lengths_from_points", "mass_point_positions", "mass_point_x", "mass_points", "moment_arms", "muscle_lengths",
+    "muscle_lengths_and_segments", "muscle_subset", "path_activity", "path_activity_at", "path_lengths",
+    "path_point_velocities", "path_points", "surface_point_velocities",
+]

@@ -45,6 +45,8 @@ import jax
 import jax.numpy as jnp
 from jax.lax.linalg import tridiagonal_solve
 
+from .points import PointSet
+
 SEGMENT_EPS = 1e-9  # m, softening of segment lengths (see module docstring)
 
 
@@ -185,46 +187,57 @@ def _take(a, j):
     return jnp.take_along_axis(a, idx, axis=1)
 
 
-def viapoint_mass_points(mask, alpha, pts, xd):
+def viapoint_mass_points(mask, alpha, pts, xd=None, jacobian=True):
     """Mass-point kinematics by the supplement's analytic chain (eqs. 1–21).
 
     ``mask`` (nm, P) path mask; ``alpha`` (nm, K) material fractions;
     ``pts`` the path points' PointSet (x, J_xq, J̇_xq q̇), (nm, P, …);
     ``xd`` (nm, P, 3) their world velocities. Returns a PointSet (nm, K):
-    ``x_k``, ``J_kq`` (nm, K, 3, nq), ``J̇_kq q̇`` (nm, K, 3).
+    ``x_k``, ``J_kq`` (nm, K, 3, nq), ``J̇_kq q̇`` (nm, K, 3). Without ``xd`` (the position
+    stage) only ``x_k`` and ``J_kq``: one tridiagonal solve, for J_sq; with it, the rate terms
+    come from the same system. ``jacobian=False`` (with ``xd``, the velocity stage) leaves
+    ``J_kq`` out (``None``).
     """
-    from . import PointSet
-
     seg = segments(pts.x, mask)
     bands = _L_bands(seg)
-    dd, ld, ud = _rates(seg, xd)
+    vel = xd is not None
+    nq = pts.jac.shape[-1] if jacobian else 0
     # eq. 9 applied to [J_xq | ẋ | J̇_xq q̇]: J_sq, ṡ and J_sx J̇_xq q̇ in one tridiagonal solve
-    cols = jnp.concatenate([pts.jac, xd[..., None], pts.bias[..., None]], -1)
-    js = _pad_points(_solve(seg, bands, -_dS_apply(seg, seg.ds, _dX_apply(seg, seg.u, cols))))
-    Js, sd, sb1 = js[..., :-2], js[..., -2], js[..., -1]
-    dsd = jnp.where(seg.valid, sd[:, 1:] - sd[:, :-1], 0.0)  # eq. 12
-    # eq. 10 applied to ẋ (ΔX̄ ẋ = l̇, ΔẊ̄ ẋ = Δx̄̇ · Δẋ): J̇_sx ẋ
-    rhs = _L_apply(seg, ld, sd[:, 1:-1, None]) + _dS_apply(seg, dsd, ld[..., None]) + _dS_apply(seg, seg.ds, jnp.sum(ud * dd, -1)[..., None])
-    sb = sb1 + _pad_points(_solve(seg, bands, -rhs)[..., 0])  # s̈ at q̈ = 0: J_sx J̇_xq q̇ + J̇_sx ẋ (eq. 2)
+    cols = [pts.jac] if jacobian else []
+    if vel:
+        cols += [xd[..., None], pts.bias[..., None]]
+    js = _pad_points(_solve(seg, bands, -_dS_apply(seg, seg.ds, _dX_apply(seg, seg.u, jnp.concatenate(cols, -1)))))
 
     j = _locate(seg, alpha)
     j1 = j + 1
     x0, x1 = _take(pts.x, j), _take(pts.x, j1)
-    v0, v1 = _take(xd, j), _take(xd, j1)
-    J0, J1 = _take(pts.jac, j), _take(pts.jac, j1)
-    b0, b1 = _take(pts.bias, j), _take(pts.bias, j1)
     s0, s1 = _take(seg.s, j), _take(seg.s, j1)
-    sd0, sd1 = _take(sd, j), _take(sd, j1)
-    Js0, Js1 = _take(Js, j), _take(Js, j1)
-    sb0, sb1 = _take(sb, j), _take(sb, j1)
 
     Ds = s1 - s0
     beta = (alpha - s0) / Ds  # eq. 15
     F = (x1 - x0) / Ds[..., None]  # eq. 19
     w0, w1 = (1 - beta)[..., None], beta[..., None]
     x = w0 * x0 + w1 * x1  # eq. 16
-    # J_αz = ((1−β)I, βI, −(1−β)F, −βF) (eq. 20) times J_zq = (J_xq; J_sq) (eq. 2)
-    jac = w0[..., None] * J0 + w1[..., None] * J1 - F[..., None] * ((1 - beta)[..., None] * Js0 + beta[..., None] * Js1)[..., None, :]
+    jac = None
+    if jacobian:
+        J0, J1 = _take(pts.jac, j), _take(pts.jac, j1)
+        Js = js[..., :nq]
+        Js0, Js1 = _take(Js, j), _take(Js, j1)
+        # J_αz = ((1−β)I, βI, −(1−β)F, −βF) (eq. 20) times J_zq = (J_xq; J_sq) (eq. 2)
+        jac = w0[..., None] * J0 + w1[..., None] * J1 - F[..., None] * ((1 - beta)[..., None] * Js0 + beta[..., None] * Js1)[..., None, :]
+    if not vel:
+        return PointSet(x, jac)
+
+    sd, sb1 = js[..., nq], js[..., nq + 1]
+    dd, ld, ud = _rates(seg, xd)
+    dsd = jnp.where(seg.valid, sd[:, 1:] - sd[:, :-1], 0.0)  # eq. 12
+    # eq. 10 applied to ẋ (ΔX̄ ẋ = l̇, ΔẊ̄ ẋ = Δx̄̇ · Δẋ): J̇_sx ẋ
+    rhs = _L_apply(seg, ld, sd[:, 1:-1, None]) + _dS_apply(seg, dsd, ld[..., None]) + _dS_apply(seg, seg.ds, jnp.sum(ud * dd, -1)[..., None])
+    sb = sb1 + _pad_points(_solve(seg, bands, -rhs)[..., 0])  # s̈ at q̈ = 0: J_sx J̇_xq q̇ + J̇_sx ẋ (eq. 2)
+    v0, v1 = _take(xd, j), _take(xd, j1)
+    b0, b1 = _take(pts.bias, j), _take(pts.bias, j1)
+    sd0, sd1 = _take(sd, j), _take(sd, j1)
+    sb0, sb1 = _take(sb, j), _take(sb, j1)
     bd = -((1 - beta) * sd0 + beta * sd1) / Ds  # β̇, eq. 17
     # Ḟ = (Δẋ − F Δṡ)/Δs, the derivative of eq. 19. Eq. 21 as printed, −(Δẋ + F Δṡ)/Δs,
     # has the wrong sign on Δẋ; the autodiff test of J̇_kq q̇ catches that.
@@ -251,17 +264,17 @@ def closed_form_points(mask, alpha, x):
     return (1 - beta) * _take(x, j) + beta * _take(x, j + 1)
 
 
-def autodiff_mass_points(mask, alpha, pts, xd):
+def autodiff_mass_points(mask, alpha, pts, xd=None, jacobian=True):
     """Mass-point kinematics by forward-mode autodiff of :func:`closed_form_points`.
 
     ``J_kq = ∂x_k/∂x · J_xq`` and ``J̇_kq q̇ = ∂x_k/∂x · J̇_xq q̇ + ∂²x_k/∂x²[ẋ, ẋ]``.
     Same arguments and result as :func:`viapoint_mass_points`.
     """
-    from . import PointSet
-
     f = lambda y: closed_form_points(mask, alpha, y)  # noqa: E731
     x, lin = jax.linearize(f, pts.x)
-    jac = jax.vmap(lin, in_axes=-1, out_axes=-1)(pts.jac)
+    jac = jax.vmap(lin, in_axes=-1, out_axes=-1)(pts.jac) if jacobian else None
+    if xd is None:
+        return PointSet(x, jac)
     vel = lambda y: jax.jvp(f, (y,), (xd,))[1]  # noqa: E731
     curv = jax.jvp(vel, (pts.x,), (xd,))[1]
     return PointSet(x, jac, lin(pts.bias) + curv)

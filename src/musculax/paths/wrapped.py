@@ -39,6 +39,7 @@ import numpy as np
 
 from .. import spatial
 from ..errors import ModelError
+from .points import PointSet, body_points
 from ..wrapping import network as _net
 from ..wrapping.geometry import midpoint_fractions
 from ..wrapping.muscle_path import _frame, wrapped_geometry
@@ -57,7 +58,7 @@ def _inputs(model, pts, ix, W):
     F = 4 * W
     Y = jnp.concatenate([pts.x[ix], surf.x[ix, :F]], 1)
     JY = jnp.concatenate([pts.jac[ix], surf.jac[ix, :F]], 1)
-    bY = jnp.concatenate([pts.bias[ix], surf.bias[ix, :F]], 1)
+    bY = None if pts.bias is None else jnp.concatenate([pts.bias[ix], surf.bias[ix, :F]], 1)
     return Y, JY, bY, pts.mask[ix], in_range[ix, :W]
 
 
@@ -117,23 +118,33 @@ def _exact_positions(model, pts, kinds, quads, ix):
     return jax.vmap(lambda *a: g(*a)[2])(Y, mask, rng, dims, sid, model.mp_alpha[ix])
 
 
-def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix):
-    """Exact-mode ``(x, J_kq, J̇_kq q̇)`` (n, K, …) of muscles ``ix``."""
+def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian=True):
+    """Exact-mode ``(x, J_kq, J̇_kq q̇)`` (n, K, …) of muscles ``ix``; ``J̇_kq q̇`` is ``None`` without velocities.
+
+    Position: ``x = g(Y)``, ``J_kq = g'(Y) J_Y`` (push-forward of J_Y's columns). Velocity: along
+    ``Y(t) = Y + t Ẏ + ½ t² J̇_Y q̇`` (the path points' motion at q̈ = 0),
+    ``J̇_kq q̇ = d²/dt² g(Y(t))|₀ = g''[Ẏ, Ẏ] + g'·J̇_Y q̇``, one second-order jvp in t.
+    ``jacobian=False`` (velocity stage) leaves ``J_kq`` out (``None``).
+    """
     W = len(kinds)
     Y, JY, bY, mask, rng = _inputs(model, pts, ix, W)
-    Yd = jnp.concatenate([Yd_paths[ix], Yd_surf[ix, :4 * W]], 1)
     geo, dims, sid = _geometry(model, kinds, quads, ix)
+    vel = Yd_paths is not None
+    Yd = jnp.concatenate([Yd_paths[ix], Yd_surf[ix, :4 * W]], 1) if vel else None
 
-    def one(Yi, JYi, bYi, Ydi, mi, ri, di, si, a):
+    def one(Yi, JYi, mi, ri, di, si, a, *v):
         g = lambda yy: geo(yy, mi, ri, di, si, a)[2]              # noqa: E731
         xk = g(Yi)
-        vel = lambda yy: jax.jvp(g, (yy,), (Ydi,))[1]             # noqa: E731
-        curv = jax.jvp(vel, (Yi,), (Ydi,))[1]                    # g''[Ẏ, Ẏ]
-        # J_kq = g'·J_Y and the bias g'·b_Y in one push-forward of J_Y's columns and b_Y
-        Jb = _along_q(g, Yi, jnp.concatenate([JYi, bYi[..., None]], -1))   # (K,3,nq+1)
-        return xk, Jb[..., :-1], curv + Jb[..., -1]
+        Jk = _along_q(g, Yi, JYi) if jacobian else None
+        if not vel:
+            return xk, Jk, None
+        Ydi, bYi = v
+        h = lambda t: g(Yi + t * Ydi + 0.5 * t * t * bYi)         # noqa: E731
+        dh = lambda t: jax.jvp(h, (t,), (jnp.ones_like(t),))[1]   # noqa: E731
+        return xk, Jk, jax.jvp(dh, (jnp.zeros(()),), (jnp.ones(()),))[1]
 
-    return jax.vmap(one)(Y, JY, bY, Yd, mask, rng, dims, sid, model.mp_alpha[ix])
+    args = (Y, JY, mask, rng, dims, sid, model.mp_alpha[ix]) + ((Yd, bY) if vel else ())
+    return jax.vmap(one)(*args)
 
 
 # ------------------------------------------------------------------ learned
@@ -199,14 +210,15 @@ class WrapRangeWarning(UserWarning):
 
 
 def _learned_inputs(model, kin, pts, ix):
-    """Surface pose, body-B quantities and surface-frame end points of learned muscles ``ix``."""
+    """Surface pose, body-B quantities and surface-frame end points of learned muscles ``ix``
+    (B's world angular velocity ``w`` is ``None`` before the kinematics' velocity stage)."""
     B = model.wrap_body[ix, 0]
-    RB, pB, twB = kin.R[B], kin.p[B], kin.twist[B]
+    RB, pB = kin.R[B], kin.p[B]
     F = model.wrap_frame[ix, 0]
     c0, Roff = jax.vmap(_frame)(F)
     R = RB @ Roff                                                   # (n,3,3) surface → world
     p = pB + spatial.matvec(RB, c0)                                 # (n,3)
-    w = spatial.matvec(RB, twB[:, :3])                              # world angular velocity of B
+    w = None if kin.twist is None else spatial.matvec(RB, kin.twist[B][:, :3])  # world angular velocity of B
     xo, xi = pts.x[ix, 0], pts.x[ix, 1]
     so = spatial.matvec(jnp.swapaxes(R, -1, -2), xo - p)
     si = spatial.matvec(jnp.swapaxes(R, -1, -2), xi - p)
@@ -219,13 +231,13 @@ def _net_size(model, kind, ix):
 
 
 def _body_point_world(kin, B, y):
-    """Kinematics of the points of bodies ``B`` (n,) coincident with world points ``y`` (n,k,3)."""
-    from . import body_points  # noqa: PLC0415  (circular at import time)
+    """Kinematics of the points of bodies ``B`` (n,) coincident with world points ``y`` (n,k,3):
+    ``(J, J̇ q̇, velocity)``, the last two ``None`` before the kinematics' velocity stage."""
     RB, pB = kin.R[B][:, None], kin.p[B][:, None]
     local = spatial.matvec(jnp.swapaxes(RB, -1, -2), y - pB)
     Bk = jnp.broadcast_to(B[:, None], y.shape[:2])
     bp = body_points(kin, Bk, local)
-    v = spatial.point_velocity(kin.R[Bk], local, kin.twist[Bk])
+    v = None if kin.twist is None else spatial.point_velocity(kin.R[Bk], local, kin.twist[Bk])
     return bp.jac, bp.bias, v
 
 
@@ -252,18 +264,25 @@ def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=
     net = model.wrap_nets[kind]
     B, R, p, w, so, si = _learned_inputs(model, kin, pts, ix)
     r = _net_size(model, kind, ix)
+    vel = xd is not None
     jo, ji = pts.jac[ix, 0], pts.jac[ix, 1]
-    bo, bi = pts.bias[ix, 0], pts.bias[ix, 1]
     Jend, bend, vend = _body_point_world(kin, B, pts.x[ix, :2])
-    uo, ui = xd[ix, 0] - vend[:, 0], xd[ix, 1] - vend[:, 1]
     Rt = jnp.swapaxes(R, -1, -2)
-    sdo, sdi = spatial.matvec(Rt, uo), spatial.matvec(Rt, ui)
+    if vel:
+        uo, ui = xd[ix, 0] - vend[:, 0], xd[ix, 1] - vend[:, 1]
+        sdo, sdi = spatial.matvec(Rt, uo), spatial.matvec(Rt, ui)
+    else:
+        sdo = sdi = jnp.zeros_like(so)
     d = jax.vmap(_net.derivatives, (None, 0, 0, 0, 0, 0))(net, so, si, r, sdo, sdi)
     x = p[:, None] + jnp.einsum("nab,nkb->nka", R, d.x)
     Jk, bk, _ = _body_point_world(kin, B, x)
     Ao = jnp.einsum("nab,nkbc,ndc->nkad", R, d.dx_do, R)               # R ∂N/∂ˢx_o Rᵀ (n,K,3,3)
     Ai = jnp.einsum("nab,nkbc,ndc->nkad", R, d.dx_di, R)
     jac = Jk + Ao @ (jo - Jend[:, 0])[:, None] + Ai @ (ji - Jend[:, 1])[:, None]
+    mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
+    if not vel:
+        return x + _report(model, kind, ix, mask, so, si, r), jac, None, mask
+    bo, bi = pts.bias[ix, 0], pts.bias[ix, 1]
     rel = jnp.einsum("nab,nkb->nka", R, d.xdot)                       # R_S ˢẋ_k = ẋ_k − v_B(x_k)
     wk = w[:, None]
     bias = bk + (1.0 if eq24 else 2.0) * jnp.cross(wk, rel)
@@ -273,8 +292,6 @@ def learned_mass_points(model, kin, pts, xd, kind, ix, *, eq24=False, curvature=
     co = bo - bend[:, 0] - 2.0 * jnp.cross(w, uo)
     ci = bi - bend[:, 1] - 2.0 * jnp.cross(w, ui)
     bias = bias + jnp.einsum("nkab,nb->nka", Ao, co) + jnp.einsum("nkab,nb->nka", Ai, ci)
-    mask = jax.vmap(lambda a, b, c: _net.check_range(net.config, a, b, c).mask)(so, si, r)
-    x = x + _report(model, kind, ix, mask, so, si, r)
     return x, jac, bias, mask
 
 
@@ -311,34 +328,63 @@ def wrapped_positions(model, kin, pts, x):
     return x
 
 
+def _group_points(model, kin, pts, Yd_paths, Yd_surf, kinds, quads, mode, ix, K, jacobian=True, **ablation):
+    """``(x, J_kq or None, J̇_kq q̇ or None)`` (n, K, …) of one wrap group's muscles ``ix`` (exact or learned mode)."""
+    if mode != "learned":
+        return _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian)
+    abl = dict(eq24="eq24" in model.wrap_ablation, curvature="curvature" not in model.wrap_ablation)
+    abl.update(ablation)
+    xl, jl, bl, mask = learned_mass_points(model, kin, pts, Yd_paths, kinds[0], ix, **abl)
+    xi, ji = _pad_K(xl, K), _pad_K(jl, K)
+    bi = None if bl is None else _pad_K(bl, K)
+    if model.wrap_out_of_range == "fallback":
+        xe, je, be = _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian)
+        sel = lambda e, lv: None if lv is None else jnp.where(mask.reshape((-1,) + (1,) * (e.ndim - 1)), e, lv)  # noqa: E731
+        xi, ji, bi = sel(xe, xi), (sel(je, ji) if jacobian else None), sel(be, bi)
+    return xi, (ji if jacobian else None), bi
+
+
+def wrapped_points(model, kin, pts, Yd_paths=None, Yd_surf=None, jacobian=True) -> PointSet:
+    """Mass points (nm, K) of a model whose muscles are all wrapped (a :func:`~musculax.paths.muscle_subset`).
+
+    ``pts``: the path points (with ``J̇ q̇`` for the velocity part); ``Yd_paths`` (nm,P,3) and
+    ``Yd_surf`` (nm,4W,3) the path and surface-frame points' world velocities, or ``None`` for
+    positions and Jacobians only (``bias`` is then ``None``); ``jacobian=False`` leaves
+    ``J_kq`` out. Each wrap group is one vmap.
+    """
+    nm, K = model.mp_alpha.shape
+    vel = Yd_paths is not None
+    x = jnp.zeros((nm, K, 3), pts.x.dtype)
+    jac = jnp.zeros((nm, K, 3, pts.jac.shape[-1]), pts.x.dtype) if jacobian else None
+    bias = jnp.zeros((nm, K, 3), pts.x.dtype) if vel else None
+    for kinds, quads, mode, ix in _groups(model):
+        xi, ji, bi = _group_points(model, kin, pts, Yd_paths, Yd_surf, kinds, quads, mode, ix, K, jacobian)
+        x = x.at[ix].set(xi)
+        if jacobian:
+            jac = jac.at[ix].set(ji)
+        if vel:
+            bias = bias.at[ix].set(bi)
+    return PointSet(x, jac, bias)
+
+
 def wrapped_mass_points(model, kin, pts, Yd_paths, Yd_surf, mp, skip_massless=False, **ablation):
     """Replace the rows of wrapped muscles in the mass-point PointSet ``mp`` (nm, K).
 
-    ``Yd_paths`` (nm,P,3), ``Yd_surf`` (nm,4,3): world velocities of the path and frame points.
-    ``skip_massless``: leave the rows of muscles built massless (``model.wrap_massless``) as they
-    are (the dynamics: they carry no mass). ``ablation``: ``eq24``, ``curvature`` of
-    :func:`learned_mass_points` (learned rows only).
+    ``Yd_paths`` (nm,P,3), ``Yd_surf`` (nm,4W,3): world velocities of the path and frame points.
+    ``skip_massless``: leave the rows of wrapped muscles outside the inertial group
+    (``model.inertial``) as they are (the dynamics never reads them). ``ablation``: ``eq24``,
+    ``curvature`` of :func:`learned_mass_points` (learned rows only).
     """
     x, jac, bias = mp.x, mp.jac, mp.bias
     K = x.shape[1]
     for kinds, quads, mode, ix in _groups(model):
         if skip_massless:
-            ix = np.asarray([i for i in ix if i not in model.wrap_massless], int)
+            ix = np.asarray([i for i in ix if i in model.inertial], int)
             if ix.size == 0:
                 continue
-        if mode == "learned":
-            abl = dict(eq24="eq24" in model.wrap_ablation, curvature="curvature" not in model.wrap_ablation)
-            abl.update(ablation)
-            xl, jl, bl, mask = learned_mass_points(model, kin, pts, Yd_paths, kinds[0], ix, **abl)
-            xi, ji, bi = _pad_K(xl, K), _pad_K(jl, K), _pad_K(bl, K)
-            if model.wrap_out_of_range == "fallback":
-                xe, je, be = _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix)
-                sel = lambda e, lv: jnp.where(mask.reshape((-1,) + (1,) * (e.ndim - 1)), e, lv)  # noqa: E731
-                xi, ji, bi = sel(xe, xi), sel(je, ji), sel(be, bi)
-        else:
-            xi, ji, bi = _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix)
+        xi, ji, bi = _group_points(model, kin, pts, Yd_paths, Yd_surf, kinds, quads, mode, ix, K, **ablation)
         x, jac, bias = x.at[ix].set(xi), jac.at[ix].set(ji), bias.at[ix].set(bi)
-    return type(mp)(x, jac, bias)
+    return PointSet(x, jac, bias)
 
 
 # ------------------------------------------------------------------ switching modes

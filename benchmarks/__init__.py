@@ -1,0 +1,1 @@
+"""musculax benchmarks: ``python -m benchmarks`` runs the performance suite (benchmarks/suite.py)."""

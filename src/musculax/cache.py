@@ -1,0 +1,37 @@
+"""JAX's persistent compilation cache for musculax programs (issue 10: compile once per machine).
+
+The command line turns it on by default (``musculax demo``, ``musculax id`` …; ``--no-cache`` or
+``MUSCULAX_NO_CACHE=1`` turn it off), so a second run on the same model starts in seconds. The
+library leaves it off unless asked: ``musculax.enable_compilation_cache()``. Compiled programs are
+stored under ``$MUSCULAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/musculax/jax``, else
+``~/.cache/musculax/jax``; JAX keys every entry on the program, the JAX/XLA versions and the
+device, so a stale entry is never used.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import jax
+
+
+def default_cache_dir() -> Path:
+    env = os.environ.get("MUSCULAX_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "musculax" / "jax"
+
+
+def enable_compilation_cache(path=None, min_compile_seconds: float = 0.5) -> Path:
+    """Store compiled programs on disk at ``path`` (default :func:`default_cache_dir`) and reuse them.
+
+    ``min_compile_seconds``: programs that compile faster than this are not stored. Returns the
+    folder used."""
+    d = Path(path) if path is not None else default_cache_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(d))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return d

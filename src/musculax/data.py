@@ -1,0 +1,63 @@
+"""The per-evaluation record: :class:`Data`, filled by the stages of :mod:`musculax.forward`.
+
+Like MuJoCo MJX's ``Data``: the state and inputs, and every intermediate a stage computes,
+as one JAX pytree. The model is static (:class:`~musculax.model.Model`); everything that
+depends on the state lives here, so each quantity is computed once per state and read by
+everything after it. Fields a stage has not filled are ``None``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from .kinematics import Kinematics
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Data:
+    """State, inputs and stage outputs of one evaluation (nq coordinates, nm muscles).
+
+    Inputs: ``q`` (nq,) rad/m; ``qd`` (nq,) rad/s, m/s (``None`` for position-only use);
+    ``tau`` (nq,) applied generalized forces (controls, external), N·m or N.
+
+    Position stage (:func:`~musculax.forward.fwd_position`): ``kin`` the kinematics record
+    (transforms, ``J_mq``); ``inertia`` a tuple of PointSets, one per inertial muscle group
+    (:func:`musculax.dynamics.assembly.inertial_groups`: straight muscles' end points, path-point and
+    wrapped muscles' mass points) with positions and Jacobians; ``M`` (nq, nq) the mass matrix
+    with muscle mass (kg·m², kg); ``length`` (nm,) m and ``length_jac`` (nm, nq) ``J_Lq``, the
+    musculotendon lengths (when asked for: the actuation stage needs them).
+
+    Velocity stage (:func:`~musculax.forward.fwd_velocity`): ``kin`` gains twists and
+    ``J̇_mq q̇``, ``inertia`` the points' ``J̇ q̇``; ``lengthening`` (nm,) ``L̇ = J_Lq q̇`` m/s;
+    ``bias`` (nq,) the right-hand side without applied forces: Coriolis, centrifugal,
+    gravity (bodies and mass points), coordinate damping and stiffness.
+
+    Actuation stage (:func:`~musculax.forward.fwd_actuation`): ``actuation`` (nq,) the
+    actuators' generalized forces (``−J_Lqᵀ T`` once muscles pull; zero today).
+
+    Acceleration stage (:func:`~musculax.forward.fwd_acceleration`): ``qdd`` (nq,).
+    """
+
+    q: jax.Array
+    qd: jax.Array | None = None
+    tau: jax.Array | None = None
+    kin: Kinematics | None = None
+    inertia: tuple = ()
+    M: jax.Array | None = None
+    length: jax.Array | None = None
+    length_jac: jax.Array | None = None
+    lengthening: jax.Array | None = None
+    bias: jax.Array | None = None
+    actuation: jax.Array | None = None
+    qdd: jax.Array | None = None
+
+
+def make_data(model, q, qd=None, tau=None) -> Data:
+    """A :class:`Data` holding the inputs (cast to the model's float type), nothing computed yet."""
+    dt = model.body_mass.dtype
+    cast = lambda x: None if x is None else jnp.asarray(x, dt)  # noqa: E731
+    return Data(q=cast(q), qd=cast(qd), tau=cast(tau))

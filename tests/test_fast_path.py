@@ -1,0 +1,94 @@
+"""No cost for what is absent (issue 10): muscles outside the inertial group carry no mass points
+through the dynamics; the fast path gives the full path's numbers and exact mass gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import musculax as mx
+from musculax.forward import forward
+from conftest import random_model, random_states, rel_err
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    # straight and path-point muscles, some massless, one declared inertial at zero mass
+    b = mx.ModelBuilder(gravity=(0.2, -9.81, 0.1))
+    b.add_body(mx.Body("a", 1.5, (0, -0.2, 0), (0.02, 0.01, 0.02, 0, 0, 0)))
+    b.add_body(mx.Body("c", 1.0, (0, -0.15, 0), (0.01, 0.004, 0.01, 0, 0, 0)))
+    b.add_joint(mx.Joint("j0", "universal", "ground", "a", coordinates=["q0", "q1"]))
+    b.add_joint(mx.Joint("j1", "revolute", "a", "c", parent_frame=mx.Frame((0, -0.4, 0)), coordinates=["q2"]))
+    pts = {"s": [("ground", (0.05, 0.0, 0.0)), ("c", (0.03, -0.1, 0.0))],
+           "p": [("ground", (-0.04, 0.02, 0.0)), ("a", (-0.05, -0.3, 0.01)), ("c", (-0.02, -0.05, 0.0))]}
+    b.add_muscle(mx.Muscle("m_s", pts["s"], mass=0.3, mass_points=6))
+    b.add_muscle(mx.Muscle("m_s0", pts["s"], mass=0.0, mass_points=6))
+    b.add_muscle(mx.Muscle("m_p", pts["p"], mass=0.25, mass_points=6))
+    b.add_muscle(mx.Muscle("m_p0", pts["p"], mass=0.0, mass_points=6))
+    b.add_muscle(mx.Muscle("m_z", pts["p"], mass=0.0, mass_points=6, inertial=True))
+    return b.build()
+
+
+def test_inertial_group_is_static_and_declared(mixed):
+    assert mixed.inertial == (0, 2, 4)
+    assert mixed.muscle_kinds == ("straight", "straight", "polyline", "polyline", "polyline")
+    assert mixed.with_muscle_mass(np.array([0.0, 0.1, 0.0, 0.2, 0.0])).inertial == (1, 3)
+    assert mixed.with_inertial().inertial == (0, 1, 2, 3, 4)
+    with pytest.raises(mx.ModelError, match="non-inertial"):
+        mx.build_model([mx.Body("a", 1.0, (0, 0, 0), (1, 1, 1, 0, 0, 0))],
+                       [mx.Joint("j", "revolute", "ground", "a", coordinates=["q"])],
+                       [mx.Muscle("m", [("ground", (0, 0, 0)), ("a", (1, 0, 0))], mass=1.0, inertial=False)])
+
+
+def test_fast_path_equals_full_path(mixed):
+    full = mixed.with_inertial()
+    qs, qds = random_states(mixed, 8, seed=0)
+    f = lambda m: jax.jit(jax.vmap(lambda q, qd: mx.dynamics.dynamics_terms(m, q, qd)))(qs, qds)  # noqa: E731
+    (M, b), (Mf, bf) = f(mixed), f(full)
+    # the full path adds exact zeros (0 · J), so the sums agree to rounding of the summation order
+    assert rel_err(M, Mf) < 1e-14 and rel_err(b, bf) < 1e-14
+    assert rel_err(mx.potential_energy(mixed, qs), mx.potential_energy(full, qs)) < 1e-14
+
+
+@pytest.mark.parametrize("muscle", ["m_z", "m_p"])
+def test_mass_gradient_matches_full_path_and_finite_differences(mixed, muscle):
+    """d/dm of a scalar of the dynamics, for a muscle declared inertial at m = 0 and one at m > 0."""
+    i = mixed.muscle_names.index(muscle)
+    q, qd = (x[0] for x in random_states(mixed, 1, seed=1))
+    w = jnp.asarray([0.3, -1.1, 0.7])
+    base = np.asarray(mixed.muscle_mass)
+
+    def loss(model, dm):
+        m = model.with_muscle_mass(jnp.asarray(base).at[i].add(dm), inertial=model.inertial)
+        return w @ mx.forward_dynamics(m, q, qd, jnp.zeros(3))
+
+    g_fast = jax.grad(lambda dm: loss(mixed, dm))(0.0)
+    g_full = jax.grad(lambda dm: loss(mixed.with_inertial(), dm))(0.0)
+    h = 1e-5
+    fd = (loss(mixed, h) - loss(mixed, -h)) / (2 * h)
+    assert abs(float(g_fast)) > 1e-3                     # the mass matters
+    assert abs(float(g_fast - g_full)) < 1e-12 * abs(float(g_full))
+    # central differences: truncation O(h²) relative ≈ 1e-10 for this smooth function, rounding 1e-16/h
+    assert abs(float(g_fast - fd)) < 1e-8 * abs(float(g_full))
+
+
+def _eqn_count(fn, *args):
+    return len(jax.make_jaxpr(fn)(*args).jaxpr.eqns)
+
+
+def test_absent_code_is_not_traced():
+    """A model whose muscles are all massless traces the same forward dynamics as the same model
+    without muscles; a model without couplers skips the coordinate map altogether."""
+    import dataclasses
+
+    arm = mx.models.arm(inertial=False)
+    skeleton = random_model(seed=3, n_bodies=4, n_muscles=0, with_coupler=False, kinds=["revolute"])
+    massless = random_model(seed=3, n_bodies=4, n_muscles=5, with_coupler=False, kinds=["revolute"]).with_muscle_mass(0.0)
+    assert massless.inertial == () and not massless.coupled
+    q, qd = jnp.zeros(skeleton.nq), jnp.ones(skeleton.nq)
+    fd = lambda m: _eqn_count(lambda a, b: forward(m, a, b).qdd, q, qd)  # noqa: E731
+    assert fd(massless) == fd(skeleton)
+    coupled = dataclasses.replace(skeleton, coupled=True)  # same numbers through the identity table
+    assert fd(coupled) > fd(skeleton)
+    np.testing.assert_allclose(mx.forward_dynamics(coupled, q, qd, q), mx.forward_dynamics(skeleton, q, qd, q), rtol=1e-14)
+    assert arm.inertial == ()
