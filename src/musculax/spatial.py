@@ -27,17 +27,40 @@ def axis_angle(axis, angle):
     s = jnp.sin(angle)[..., None, None]
     c = jnp.cos(angle)[..., None, None]
     eye = jnp.eye(3, dtype=k.dtype)
-    return eye + s * k + (1.0 - c) * (k @ k)
+    return eye + s * k + (1.0 - c) * mm(k, k)
+
+
+#: contractions up to this length are unrolled into elementwise products and sums: XLA fuses those
+#: into one loop kernel per expression, where a (batched) dot of 3×3 or 6×6 blocks is one small kernel
+#: each, several times slower on CPU (docs/BENCHMARKS.md, issue 10)
+UNROLL = 8
+
+
+def mm(a, b):
+    """Batched ``a @ b`` for (…, n, k) and (…, k, m), broadcasting the leading dimensions."""
+    k = a.shape[-1]
+    if k > UNROLL:
+        return jnp.matmul(a, b)
+    out = a[..., :, 0:1] * b[..., 0:1, :]
+    for i in range(1, k):
+        out = out + a[..., :, i:i + 1] * b[..., i:i + 1, :]
+    return out
 
 
 def matvec(m, v):
     """Batched ``m @ v`` for (…, n, k) and (…, k)."""
-    return jnp.einsum("...ij,...j->...i", m, v)
+    k = m.shape[-1]
+    if k > UNROLL:
+        return jnp.einsum("...ij,...j->...i", m, v)
+    out = m[..., :, 0] * v[..., 0:1]
+    for i in range(1, k):
+        out = out + m[..., :, i] * v[..., i:i + 1]
+    return out
 
 
 def compose(r1, p1, r2, p2):
     """Transform product ``E1 · E2``."""
-    return r1 @ r2, matvec(r1, p2) + p1
+    return mm(r1, r2), matvec(r1, p2) + p1
 
 
 def inverse(r, p):
@@ -50,7 +73,7 @@ def adjoint(r, p):
     """Twist adjoint ``Ad_E`` (…, 6, 6): ``[Ad_E φ] = E [φ] E⁻¹``."""
     z = jnp.zeros_like(r)
     top = jnp.concatenate([r, z], -1)
-    bot = jnp.concatenate([skew(p) @ r, r], -1)
+    bot = jnp.concatenate([mm(skew(p), r), r], -1)
     return jnp.concatenate([top, bot], -2)
 
 
@@ -79,7 +102,7 @@ def spatial_inertia(mass, com, inertia_com):
     c = skew(com)
     m = mass[..., None, None]
     eye = jnp.eye(3, dtype=com.dtype)
-    top = jnp.concatenate([inertia_com + m * (jnp.swapaxes(c, -1, -2) @ c), m * c], -1)
+    top = jnp.concatenate([inertia_com + m * mm(jnp.swapaxes(c, -1, -2), c), m * c], -1)
     bot = jnp.concatenate([-m * c, m * eye], -1)
     return jnp.concatenate([top, bot], -2)
 

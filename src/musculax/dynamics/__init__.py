@@ -30,20 +30,20 @@ def dynamics_terms(model, q, qd):
 @jax.jit
 def mass_matrix(model, q):
     """Joint-space mass matrix including muscle mass, (…, nq, nq) kg·m² / kg."""
-    return _batch(lambda qq: fwd_position(model, make_data(model, qq)).M, q)
+    return _batch(lambda qq: fwd_position(model, make_data(model, qq)).M, q, model=model)
 
 
 @jax.jit
 def bias_force(model, q, qd):
     """Right-hand side without controls or external forces, (…, nq): Coriolis,
     centrifugal, gravity (bodies and mass points), damping and stiffness."""
-    return _batch(lambda a, b: dynamics_terms(model, a, b)[1], q, qd)
+    return _batch(lambda a, b: dynamics_terms(model, a, b)[1], q, qd, model=model)
 
 
 @jax.jit
 def forward_dynamics(model, q, qd, tau):
     """Accelerations q̈ (…, nq) under generalized forces ``tau`` (…, nq) (controls + external)."""
-    return _batch(lambda a, b, t: forward(model, a, b, t).qdd, q, qd, jnp.broadcast_to(tau, jnp.shape(q)))
+    return _batch(lambda a, b, t: forward(model, a, b, t).qdd, q, qd, jnp.broadcast_to(tau, jnp.shape(q)), model=model)
 
 
 @jax.jit
@@ -54,13 +54,13 @@ def inverse_dynamics(model, q, qd, qdd):
         M, f = dynamics_terms(model, a, b)
         return M @ c - f
 
-    return _batch(one, q, qd, qdd)
+    return _batch(one, q, qd, qdd, model=model)
 
 
 @jax.jit
 def kinetic_energy(model, q, qd):
     """``T = ½ q̇ᵀ M q̇`` (…,) J, bodies and muscle mass points (position stage only)."""
-    return _batch(lambda a, b: 0.5 * b @ fwd_position(model, make_data(model, a)).M @ b, q, qd)
+    return _batch(lambda a, b: 0.5 * b @ fwd_position(model, make_data(model, a)).M @ b, q, qd, model=model)
 
 
 @jax.jit
@@ -75,7 +75,7 @@ def potential_energy(model, q):
             V = V - jnp.sum(m * (x @ model.gravity))
         return V + 0.5 * jnp.sum(model.stiffness * (qq - model.q_rest) ** 2)
 
-    return _batch(one, q)
+    return _batch(one, q, model=model)
 
 
 @jax.jit
@@ -93,7 +93,7 @@ def muscle_generalized_forces(model, q, tension):
         return -JL.T @ t
 
     lead = jnp.shape(q)[:-1]
-    return _batch(one, q, jnp.broadcast_to(tension, lead + (model.n_muscles,)))
+    return _batch(one, q, jnp.broadcast_to(tension, lead + (model.n_muscles,)), model=model)
 
 
 __all__ = ["bias_force", "dynamics_terms", "forward_dynamics", "inverse_dynamics", "kinetic_energy", "mass_matrix",

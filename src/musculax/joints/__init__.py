@@ -110,8 +110,8 @@ def joint_transform(rot_axes, trans_axes, theta):
     coordinates: angular columns ``(R_{k+1} … R_3)ᵀ a_k``, linear columns ``Rᵀ b_k``.
     """
     r = [spatial.axis_angle(rot_axes[:, k], theta[:, k]) for k in range(3)]
-    r23 = r[1] @ r[2]
-    R = r[0] @ r23
+    r23 = spatial.mm(r[1], r[2])
+    R = spatial.mm(r[0], r23)
     p = jnp.einsum("nk,nki->ni", theta[:, 3:], trans_axes)
     col3 = rot_axes[:, 2]
     col2 = spatial.matvec(jnp.swapaxes(r[2], -1, -2), rot_axes[:, 1])

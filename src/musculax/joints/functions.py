@@ -253,7 +253,6 @@ def _check_pp(pp: PiecewisePolynomial):
         raise ValueError("function parameters must be finite")
 
 
-@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class FunctionTable:
     """All scalar functions of one stage, padded to common sizes.
@@ -262,6 +261,12 @@ class FunctionTable:
     ``slot`` (n_out, P) input index per factor; ``breaks`` (n_out, P, S-1)
     padded with +inf; ``anchors`` (n_out, P, S); ``coeffs`` (n_out, P, S, D+1)
     ascending powers; ``scale`` (n_out,).
+
+    Static layout (no cost for what is absent): ``affine`` the rows that are
+    ``scale · (c₀ + c₁ (x − a))`` of one input (constants, linear functions: most joint
+    functions), evaluated in closed form; ``general`` the others (splines, polynomials,
+    products), evaluated on a sub-table padded only to their own sizes ``general_dims``
+    (P, S, D+1); ``slots`` the static input index of every factor of every row.
     """
 
     slot: jax.Array
@@ -269,6 +274,37 @@ class FunctionTable:
     anchors: jax.Array
     coeffs: jax.Array
     scale: jax.Array
+    affine: tuple = ()
+    general: tuple = ()
+    general_dims: tuple = (1, 1, 1)
+    slots: tuple = ()
+
+
+jax.tree_util.register_dataclass(FunctionTable, data_fields=["slot", "breaks", "anchors", "coeffs", "scale"],
+                                 meta_fields=["affine", "general", "general_dims", "slots"])
+
+
+def _layout(slot, n_factors, n_segments, degree):
+    """Static layout fields of a table from per-row factor counts, segment counts and degrees."""
+    affine = tuple(int(o) for o in range(len(n_factors))
+                   if n_factors[o] <= 1 and n_segments[o] <= 1 and degree[o] <= 1)
+    general = tuple(int(o) for o in range(len(n_factors)) if o not in set(affine))
+    dims = (max([1] + [n_factors[o] for o in general]), max([1] + [n_segments[o] for o in general]),
+            max([1] + [degree[o] + 1 for o in general]))
+    return dict(affine=affine, general=general, general_dims=dims, slots=tuple(tuple(int(v) for v in r) for r in slot))
+
+
+def take_rows(table: FunctionTable, rows) -> FunctionTable:
+    """The sub-table of ``rows`` (static indices), with its static layout restricted to them."""
+    rows = [int(r) for r in rows]
+    ix = np.asarray(rows, np.int64)
+    pos = {r: k for k, r in enumerate(rows)}
+    aff = set(table.affine)
+    gen = tuple(pos[r] for r in rows if r not in aff)
+    return FunctionTable(table.slot[ix], table.breaks[ix], table.anchors[ix], table.coeffs[ix], table.scale[ix],
+                         affine=tuple(pos[r] for r in rows if r in aff), general=gen,
+                         general_dims=table.general_dims if gen else (1, 1, 1),
+                         slots=tuple(table.slots[r] for r in rows))
 
 
 def build_table(entries, n_in: int) -> FunctionTable:
@@ -288,7 +324,11 @@ def build_table(entries, n_in: int) -> FunctionTable:
     coeffs = np.zeros((n_out, P, S, D + 1))
     coeffs[..., 0] = 1.0  # padded factors are the constant 1
     scale = np.zeros(n_out)
+    n_fac, n_seg, deg = np.zeros(n_out, int), np.zeros(n_out, int), np.zeros(n_out, int)
     for o, (sc, factors) in enumerate(entries):
+        n_fac[o] = len(factors)
+        n_seg[o] = max([1] + [len(pp.coeffs) for pp, _ in factors])
+        deg[o] = max([0] + [len(c) - 1 for pp, _ in factors for c in pp.coeffs])
         scale[o] = sc
         for p, (pp, s) in enumerate(factors):
             slot[o, p] = s
@@ -302,7 +342,8 @@ def build_table(entries, n_in: int) -> FunctionTable:
                 coeffs[o, p, k, : len(c)] = c
             # unused trailing segments are never selected (their breaks are +inf)
     return FunctionTable(
-        jnp.asarray(slot), jnp.asarray(breaks), jnp.asarray(anchors), jnp.asarray(coeffs), jnp.asarray(scale)
+        jnp.asarray(slot), jnp.asarray(breaks), jnp.asarray(anchors), jnp.asarray(coeffs), jnp.asarray(scale),
+        **_layout(slot, n_fac, n_seg, deg),
     )
 
 
@@ -331,6 +372,92 @@ def _factor_values(table: FunctionTable, xf):
     return v, dv, ddv
 
 
+def _affine_coeffs(table: FunctionTable):
+    """``(scale, c₀, c₁, anchor)`` (n_a,) of the affine rows (c₁ = 0 for constants)."""
+    r = np.asarray(table.affine, np.int64)
+    c = table.coeffs[r, 0, 0]
+    c1 = c[:, 1] if c.shape[-1] > 1 else jnp.zeros_like(c[:, 0])
+    return table.scale[r], c[:, 0], c1, table.anchors[r, 0, 0]
+
+
+def _sub_table(table: FunctionTable):
+    """The general rows' arrays, sliced to their own padded sizes."""
+    r = np.asarray(table.general, np.int64)
+    P, S, D1 = table.general_dims
+    return (table.breaks[r][:, :P, :S - 1], table.anchors[r][:, :P, :S], table.coeffs[r][:, :P, :S, :D1],
+            table.scale[r], np.asarray([table.slots[o][:P] for o in table.general], np.int64).reshape(-1, P))
+
+
+def _general_factors(table: FunctionTable, xf):
+    """Value, first and second derivative (n_g, P) of every factor of the general rows at their inputs ``xf``."""
+    breaks, anchors, coeffs, _, _ = _sub_table(table)
+    return _poly_values(breaks, anchors, coeffs, xf)
+
+
+def _poly_values(breaks, anchors, coeffs, xf):
+    seg = jnp.sum(xf[..., None] >= breaks, axis=-1)
+    a = jnp.take_along_axis(anchors, seg[..., None], axis=-1)[..., 0]
+    c = jnp.take_along_axis(coeffs, seg[..., None, None], axis=-2)[..., 0, :]
+    u = xf - a
+    D = c.shape[-1] - 1
+    v = c[..., D]
+    dv = jnp.zeros_like(u)
+    ddv = jnp.zeros_like(u)
+    for k in range(D - 1, -1, -1):  # Horner with derivatives
+        ddv = ddv * u + 2.0 * dv
+        dv = dv * u + v
+        v = v * u + c[..., k]
+    return v, dv, ddv
+
+
+def _onehot(slots, n_in):
+    """Constant one-hot (…, n_in) of static input indices ``slots`` (numpy)."""
+    return np.eye(n_in)[np.asarray(slots, np.int64)] if n_in else np.zeros(np.shape(slots) + (0,))
+
+
+def _products(v, dv, ddv):
+    """Products over factors (axis −1) and their first and second partial derivatives (no division)."""
+    P = v.shape[-1]
+    if P == 1:
+        return v[..., 0], dv, ddv[..., None]
+    eye = jnp.eye(P, dtype=bool)
+    ex1 = jnp.prod(jnp.where(eye, 1.0, v[..., None, :]), -1)  # Π_{r≠p} f_r
+    mask2 = eye[:, None, :] | eye[None, :, :]
+    ex2 = jnp.prod(jnp.where(mask2, 1.0, v[..., None, None, :]), -1)  # Π_{t∉{p,r}} f_t
+    g = dv * ex1
+    hess = jnp.where(eye, (ddv * ex1)[..., :, None] * eye, dv[..., :, None] * dv[..., None, :] * ex2)
+    return jnp.prod(v, -1), g, hess
+
+
+def _assemble(table, parts):
+    """Rows in table order from the affine and general parts (static permutation)."""
+    order = np.asarray(table.affine + table.general, np.int64)
+    perm = np.argsort(order)
+    return [jnp.concatenate([a, g])[perm] for a, g in parts]
+
+
+def _parts(table: FunctionTable, x, hessian=False):
+    """Per-row pieces at inputs ``x`` (n_in,): affine ``(values, slopes, static slots)`` and general
+    ``(values, factor gradients (n_g, P), [Hessians (n_g, P, P)], static slots (n_g, P))``."""
+    s, c0, c1, a = _affine_coeffs(table)
+    ia = np.asarray([table.slots[o][0] for o in table.affine], np.int64)
+    _, _, _, sg, ig = _sub_table(table)
+    v, dv, ddv = _general_factors(table, x[ig])
+    prod, g, hess = _products(v, dv, ddv)
+    aff = (s * (c0 + c1 * (x[ia] - a)), s * c1, ia)
+    gen = (sg * prod, sg[:, None] * g, sg[:, None, None] * hess if hessian else None, ig)
+    return aff, gen
+
+
+def _chain(slope, slots, x_jac, n_in):
+    """``Σ_p slope_p ∂x_{slot_p}/∂q``: rows (…, n_q) of the output Jacobian; ``x_jac=None``: ∂/∂x (one-hot)."""
+    if x_jac is None:
+        return jnp.sum(slope[..., None] * _onehot(slots, n_in), -2) if slope.ndim > 1 else slope[:, None] * _onehot(slots, n_in)
+    if slope.ndim > 1:
+        return jnp.sum(slope[..., None] * x_jac[slots], -2)
+    return slope[:, None] * x_jac[slots]
+
+
 def evaluate(table: FunctionTable, x, xd, xdd_bias):
     """Evaluate all functions and their time derivatives.
 
@@ -341,43 +468,36 @@ def evaluate(table: FunctionTable, x, xd, xdd_bias):
     (n_out, n_in), rates ``jac @ xd`` and second time derivative at zero
     independent acceleration ``xdᵀ (∂²y/∂x²) xd + jac @ xdd_bias``.
     """
+    y, yd, ydd = evaluate_rates(table, x, xd, xdd_bias)
+    return y, evaluate_position(table, x)[1], yd, ydd
+
+
+def evaluate_position(table: FunctionTable, x, x_jac=None):
+    """Values (n_out,) and Jacobian (no rates). ``x_jac`` (n_in, n_q): the inputs' own Jacobian; the
+    result is then ``∂y/∂q = ∂y/∂x · x_jac`` (n_out, n_q), formed from the static sparsity (a row
+    reads one or a few inputs) without the dense ∂y/∂x; else ``∂y/∂x`` (n_out, n_in)."""
     n_in = x.shape[0]
-    xf = x[table.slot]
-    v, dv, ddv = _factor_values(table, xf)
-    P = v.shape[-1]
-    eye = jnp.eye(P, dtype=bool)
-    # products over all factors except p (and except p, r): no division, safe at zeros
-    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)  # (n_out, P)
-    y = table.scale * jnp.prod(v, -1)
-    g = table.scale[:, None] * dv * ex1  # ∂y/∂x_p
-    onehot = jax.nn.one_hot(table.slot, n_in, dtype=x.dtype)  # (n_out, P, n_in)
-    jac = jnp.einsum("op,opi->oi", g, onehot)
-    xfd = xd[table.slot]
-    yd = jnp.sum(g * xfd, -1)
-    # Hessian over factor inputs: diagonal f_p'' Π_{r≠p}; off-diagonal f_p' f_r' Π_{others}
-    mask2 = eye[:, None, :] | eye[None, :, :]  # (P, P, P): factor t excluded when t∈{p,r}
-    ex2 = jnp.prod(jnp.where(mask2[None], 1.0, v[:, None, None, :]), -1)  # (n_out, P, P)
-    off = dv[:, :, None] * dv[:, None, :] * ex2
-    hess = table.scale[:, None, None] * jnp.where(eye[None], (ddv * ex1)[:, :, None] * eye[None], off)
-    ydd = jnp.einsum("opr,op,or->o", hess, xfd, xfd) + jnp.sum(g * xdd_bias[table.slot], -1)
-    return y, jac, yd, ydd
+    (ya, ga, ia), (yg, gg, _, ig) = _parts(table, x)
+    return tuple(_assemble(table, [(ya, yg), (_chain(ga, ia, x_jac, n_in), _chain(gg, ig, x_jac, n_in))]))
 
 
-def evaluate_position(table: FunctionTable, x):
-    """Values (n_out,) and Jacobian ∂y/∂x (n_out, n_in) only (no rates), as :func:`evaluate`."""
-    v, dv, _ = _factor_values(table, x[table.slot])
-    P = v.shape[-1]
-    eye = jnp.eye(P, dtype=bool)
-    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)
-    g = table.scale[:, None] * dv * ex1
-    onehot = jax.nn.one_hot(table.slot, x.shape[0], dtype=x.dtype)
-    return table.scale * jnp.prod(v, -1), jnp.einsum("op,opi->oi", g, onehot)
+def evaluate_rates(table: FunctionTable, x, xd, xdd_bias):
+    """Values, rates and second time derivatives at zero independent acceleration (n_out,) each, as
+    :func:`evaluate` but without forming the Jacobian."""
+    (ya, ga, ia), (yg, gg, hg, ig) = _parts(table, x, hessian=True)
+    xfd = xd[ig]
+    ydg = jnp.sum(gg * xfd, -1)
+    yddg = jnp.einsum("opr,op,or->o", hg, xfd, xfd) + jnp.sum(gg * xdd_bias[ig], -1)
+    return tuple(_assemble(table, [(ya, yg), (ga * xd[ia], ydg), (ga * xdd_bias[ia], yddg)]))
 
 
 def evaluate_values(table: FunctionTable, x):
     """Values only, (n_out,)."""
-    v, _, _ = _factor_values(table, x[table.slot])
-    return table.scale * jnp.prod(v, -1)
+    s, c0, c1, a = _affine_coeffs(table)
+    ia = np.asarray([table.slots[o][0] for o in table.affine], np.int64)
+    _, _, _, sg, ig = _sub_table(table)
+    v, _, _ = _general_factors(table, x[ig])
+    return _assemble(table, [(s * (c0 + c1 * (x[ia] - a)), sg * jnp.prod(v, -1))])[0]
 
 
 def check_function(f, where: str, n_inputs: int = 1):
@@ -403,14 +523,16 @@ def evaluate_univariate(table: FunctionTable, x, xd, xdd_bias):
     Returns ``(y, dy/dx, ẏ, ÿ_bias)``, each (n_out,), with
     ``ÿ_bias = y'' ẋ² + y' ẍ_bias``.
     """
-    v, dv, ddv = _factor_values(table, jnp.broadcast_to(x[:, None], table.slot.shape))
-    P = v.shape[-1]
-    eye = jnp.eye(P, dtype=bool)
-    ex1 = jnp.prod(jnp.where(eye[None], 1.0, v[:, None, :]), -1)  # Π_{r≠p} f_r
-    mask2 = eye[:, None, :] | eye[None, :, :]
-    ex2 = jnp.prod(jnp.where(mask2[None], 1.0, v[:, None, None, :]), -1)  # Π_{t∉{p,r}} f_t
-    y = table.scale * jnp.prod(v, -1)
-    g = table.scale * jnp.sum(dv * ex1, -1)
-    off = jnp.where(eye[None], 0.0, dv[:, :, None] * dv[:, None, :] * ex2)
-    h = table.scale * (jnp.sum(ddv * ex1, -1) + jnp.sum(off, (-1, -2)))
-    return y, g, g * xd, h * xd * xd + g * xdd_bias
+    s, c0, c1, a = _affine_coeffs(table)
+    ra, rg = np.asarray(table.affine, np.int64), np.asarray(table.general, np.int64)
+    ga = s * c1
+    _, _, _, sg, _ = _sub_table(table)
+    P = table.general_dims[0]
+    xg = x[rg]
+    v, dv, ddv = _general_factors(table, jnp.broadcast_to(xg[:, None], xg.shape + (P,)))
+    prod, g, hess = _products(v, dv, ddv)
+    gg = sg * jnp.sum(g, -1)
+    hg = sg * jnp.sum(hess, (-1, -2))
+    y, d = _assemble(table, [(s * (c0 + c1 * (x[ra] - a)), sg * prod), (ga, gg)])
+    h = _assemble(table, [(jnp.zeros_like(ga), hg)])[0]
+    return y, d, d * xd, h * xd * xd + d * xdd_bias

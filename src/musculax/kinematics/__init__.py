@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import spatial
 from ..joints import joint_bias, joint_transform
-from ..joints.functions import evaluate, evaluate_position
+from ..joints.functions import evaluate_position, evaluate_rates
 
 
 @jax.tree_util.register_dataclass
@@ -57,10 +57,22 @@ def coordinates_all(model, q, qd=None):
     qd = jnp.zeros_like(q) if qd is None else qd
     if not model.coupled:
         return q, jnp.eye(model.nq, dtype=q.dtype), qd, jnp.zeros_like(q)
+    q0 = q
     if model.nq == 0:  # the table reads one dummy input
         q, qd = jnp.zeros(1, q.dtype), jnp.zeros(1, q.dtype)
-    y, jac, yd, ydd = evaluate(model.coordinate_map, q, qd, jnp.zeros_like(q))
-    return y, jac[:, : model.nq], yd, ydd
+    y, jac = evaluate_position(model.coordinate_map, q)
+    _, yd, ydd = evaluate_rates(model.coordinate_map, q, qd, jnp.zeros_like(q))
+    return y, jac[:, : model.nq].astype(q0.dtype), yd, ydd
+
+
+def _coordinate_rates(model, q, qd):
+    """``(q̇_all, q̈_all at q̈ = 0)`` (nf,) each (velocity stage; no Jacobian formed)."""
+    if not model.coupled:
+        return qd, jnp.zeros_like(qd)
+    if model.nq == 0:
+        q, qd = jnp.zeros(1, q.dtype), jnp.zeros(1, q.dtype)
+    _, yd, ydd = evaluate_rates(model.coordinate_map, q, qd, jnp.zeros_like(q))
+    return yd, ydd
 
 
 def _coordinates_position(model, q):
@@ -105,7 +117,6 @@ def _sweep(model, level, root):
             for k, b in enumerate(idx):
                 where[b] = (d, k)
             par = [where[parent[b]] for b in idx]
-            prev = [outs[lv_] for lv_ in sorted({lv_ for lv_, _ in par})]
             if len({lv_ for lv_, _ in par}) == 1:
                 lv0 = par[0][0]
                 pos = np.asarray([k for _, k in par])
@@ -114,7 +125,6 @@ def _sweep(model, level, root):
                 offs = np.cumsum([0] + [outs[lv_][0].shape[0] for lv_ in range(d)])
                 pos = np.asarray([offs[lv_] + k for lv_, k in par])
                 pv = tuple(jnp.concatenate([outs[lv_][f] for lv_ in range(d)])[pos] for f in range(len(root)))
-            del prev
             outs.append(level(pv, np.asarray(idx)))
         order = [0] + [b for idx in levels for b in idx]
         perm = np.argsort(np.asarray(order))
@@ -140,20 +150,20 @@ def kinematics_position(model, q) -> Kinematics:
     q = jnp.asarray(q, model.body_mass.dtype)
     nb, nq = model.nb, model.nq
     qa, ja = _coordinates_position(model, q)
-    th, jth = evaluate_position(model.spatial_map, qa)
-    dtheta = (jth @ ja).reshape(nb, 6, nq)  # ∂θ/∂q
+    th, dtheta = evaluate_position(model.spatial_map, qa, ja)  # θ and ∂θ/∂q = ∂θ/∂q_all · ∂q_all/∂q
+    dtheta = dtheta.reshape(nb, 6, nq)
     QR, Qp, S = joint_transform(model.rot_axes, model.trans_axes, th.reshape(nb, 6))
     # child body in parent body: T = X Q C⁻¹
     CiR, Cip = spatial.inverse(model.child_frame_R, model.child_frame_p)
     TR, Tp = spatial.compose(*spatial.compose(model.parent_frame_R, model.parent_frame_p, QR, Qp), CiR, Cip)
     Ad = spatial.adjoint(*spatial.inverse(TR, Tp))  # parent twist -> child coords
     Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)  # joint frame M -> child coords
-    Sq = Ad_C @ S @ dtheta  # (nb, 6, nq)
+    Sq = spatial.mm(spatial.mm(Ad_C, S), dtheta)  # (nb, 6, nq)
     TRp, Tpp, Adp, Sqp = map(_pad, (TR, Tp, Ad, Sq))
 
     def level(pv, idx):
         Rp, pp, Jp = pv
-        return Rp @ TRp[idx], spatial.matvec(Rp, Tpp[idx]) + pp, Adp[idx] @ Jp + Sqp[idx]
+        return spatial.mm(Rp, TRp[idx]), spatial.matvec(Rp, Tpp[idx]) + pp, spatial.mm(Adp[idx], Jp) + Sqp[idx]
 
     root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, q.dtype), jnp.zeros((6, nq), q.dtype))
     R, p, J = _sweep(model, level, root)
@@ -170,8 +180,8 @@ def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
     q = jnp.asarray(q, model.body_mass.dtype)
     qd = jnp.asarray(qd, q.dtype)
     nb = model.nb
-    _, _, qda, qdda = coordinates_all(model, q, qd)
-    th, _, thd, thdd = evaluate(model.spatial_map, kin.q_all, qda, qdda)
+    qda, qdda = _coordinate_rates(model, q, qd)
+    th, thd, thdd = evaluate_rates(model.spatial_map, kin.q_all, qda, qdda)
     # the joint subspace S is recomputed from θ (cheap, and XLA shares it with the position stage)
     _, _, Sj = joint_transform(model.rot_axes, model.trans_axes, th.reshape(nb, 6))
     Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)
@@ -209,11 +219,34 @@ def body_transforms(model, q):
     return _batch(one, q)
 
 
-def _batch(fn, *args):
-    """Apply ``fn`` of unbatched (nq,) arrays over any leading dimensions."""
+#: doubles of per-state work arrays (the body Jacobians dominate) that one vmapped chunk of a batch
+#: may hold: large batches of large models run as a loop over chunks of this size, which keeps each
+#: chunk's arrays in cache (Rajagopal2016 forward dynamics: 3× less CPU time per state than one
+#: vmap over 1000 states; docs/BENCHMARKS.md)
+CHUNK_DOUBLES = 1 << 16
+
+
+def chunk_size(model, n):
+    """States per vmapped chunk for a batch of ``n`` states of ``model`` (a power of two, ≤ n)."""
+    per_state = (model.nb * 6 + 3 * len(model.inertial) * model.mp_alpha.shape[-1]) * max(model.nq, 1)
+    c = 1 << max(3, int(np.floor(np.log2(max(1.0, CHUNK_DOUBLES / per_state)))))  # ≥ 8: a loop step costs too
+    return int(min(c, max(1, n)))
+
+
+def _batch(fn, *args, model=None):
+    """Apply ``fn`` of unbatched (nq,) arrays over any leading dimensions (in cache-sized chunks when
+    ``model`` is given and the batch is large)."""
     lead = jnp.shape(args[0])[:-1]
     if not lead:
         return fn(*args)
     flat = [jnp.reshape(a, (-1, jnp.shape(a)[-1])) for a in args]
-    out = jax.vmap(fn)(*flat)
+    n = flat[0].shape[0]
+    c = chunk_size(model, n) if model is not None else n
+    if c >= n:
+        out = jax.vmap(fn)(*flat)
+    else:  # pad to whole chunks by repeating the last state; the padding is dropped below
+        m = -(-n // c) * c
+        flat = [jnp.concatenate([a, jnp.repeat(a[-1:], m - n, 0)]) if m > n else a for a in flat]
+        out = jax.lax.map(lambda xs: jax.vmap(fn)(*xs), tuple(a.reshape((m // c, c) + a.shape[1:]) for a in flat))
+        out = jax.tree_util.tree_map(lambda o: o.reshape((m,) + o.shape[2:])[:n], out)
     return jax.tree_util.tree_map(lambda o: jnp.reshape(o, lead + o.shape[1:]), out)

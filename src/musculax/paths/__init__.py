@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import spatial
-from ..joints.functions import FunctionTable, evaluate_univariate
+from ..joints.functions import evaluate_univariate, take_rows
 from ..kinematics import Kinematics, _batch, forward_kinematics, kinematics_position
 from .points import PointSet, body_points
 from .straight import straight_mass_points
@@ -55,10 +55,6 @@ def kind_rows(model, rows=None):
         if r:
             out.append((kind, r))
     return out
-
-
-def _take_table(table: FunctionTable, idx):
-    return jax.tree_util.tree_map(lambda a: a[idx], table)
 
 
 def muscle_subset(model, rows):
@@ -97,7 +93,7 @@ def muscle_subset(model, rows):
         path_cond_coord=t(model.path_cond_coord), path_cond_lower=t(model.path_cond_lower),
         path_cond_upper=t(model.path_cond_upper), path_move_R=t(model.path_move_R),
         path_move_coord=t(model.path_move_coord), path_move_lower=t(model.path_move_lower),
-        path_move_upper=t(model.path_move_upper), path_move_fn=_take_table(model.path_move_fn, mrows),
+        path_move_upper=t(model.path_move_upper), path_move_fn=take_rows(model.path_move_fn, mrows),
         mp_alpha=model.mp_alpha[ix], mp_mass=model.mp_mass[ix],
         max_isometric_force=model.max_isometric_force[ix], optimal_fiber_length=model.optimal_fiber_length[ix],
         tendon_slack_length=model.tendon_slack_length[ix], pennation_angle=model.pennation_angle[ix],
@@ -310,7 +306,7 @@ def muscle_lengths_and_segments(model, q):
 @jax.jit
 def muscle_lengths(model, q):
     """Path lengths of all muscles, (…, nm) m. Accepts leading batch dimensions."""
-    return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q)
+    return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q, model=model)
 
 
 def _lengths_and_jacobian(model, q):
@@ -321,7 +317,7 @@ def _lengths_and_jacobian(model, q):
 @jax.jit
 def length_jacobian(model, q):
     """``J_Lq = ∂L/∂q`` (…, nm, nq)."""
-    return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q)
+    return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q, model=model)
 
 
 @jax.jit
@@ -339,7 +335,7 @@ def lengths_and_moment_arms(model, q):
         L, JL = _lengths_and_jacobian(model, qq)
         return L, -JL
 
-    return _batch(one, q)
+    return _batch(one, q, model=model)
 
 
 # ------------------------------------------------------------------ mass points
@@ -413,7 +409,7 @@ def mass_point_x(model, kin: Kinematics):
 @jax.jit
 def closed_form_mass_points(model, q):
     """Mass-point positions (…, nm, K, 3) m by the closed form: each at arc-length fraction α_k of its path (METHOD §5.2)."""
-    return _batch(lambda qq: mass_point_x(model, kinematics_position(model, qq)), q)
+    return _batch(lambda qq: mass_point_x(model, kinematics_position(model, qq)), q, model=model)
 
 
 @jax.jit

@@ -38,7 +38,7 @@ def body_points(kin, body, local) -> PointSet:
     """
     R = kin.R[body]
     x = spatial.matvec(R, local) + kin.p[body]
-    jac = R @ spatial.gamma(local) @ kin.jac[body]
+    jac = spatial.mm(spatial.mm(R, spatial.gamma(local)), kin.jac[body])
     bias = None
     if kin.twist is not None:
         bias = spatial.point_bias_acceleration(R, local, kin.twist[body], kin.bias[body])
