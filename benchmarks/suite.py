@@ -434,7 +434,7 @@ FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), batch=1000, repea
                         "Rajagopal2016:none", "Rajagopal2016:physiological"), rk4_steps=500,
             grad_steps=500, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256, f32_steps=1000,
             compile_models=("arm26", "Rajagopal2016"), compile_timeout=1800)
-SMOKE = dict(models=("arm26",), batch=8, repeats=2, opensim_states=4, path_models=("arm26",), path_batch=4,
+SMOKE = dict(models=("leg6dof9musc",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
              moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, tp_batches=(1, 4),
              tp_steps=10, f32_batch=2, f32_steps=10, compile_models=(), compile_timeout=600)
 

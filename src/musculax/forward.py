@@ -57,6 +57,33 @@ def fwd_actuation(model, d: Data) -> Data:
     return dataclasses.replace(d, actuation=jnp.zeros_like(d.q))
 
 
+#: systems up to this size are solved by an unrolled Cholesky factorisation (elementwise operations XLA
+#: fuses into a few kernels); larger ones by LAPACK's (three library calls)
+SMALL_SOLVE = 6
+
+
+def solve_spd(M, b):
+    """``M⁻¹ b`` for a symmetric positive definite ``M`` (n, n) and ``b`` (n,), by Cholesky."""
+    n = M.shape[-1]
+    if n == 0:
+        return b
+    if n > SMALL_SOLVE:
+        return jsl.cho_solve(jsl.cho_factor(M), b)
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        s = M[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
+        L[j][j] = jnp.sqrt(s)
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):  # Lᵀ x = y
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x)
+
+
 def fwd_acceleration(model, d: Data) -> Data:
     """Acceleration stage: ``q̈ = M⁻¹ (f + τ + τ_act)`` (METHOD §4) by a Cholesky solve."""
     rhs = d.bias
@@ -64,7 +91,7 @@ def fwd_acceleration(model, d: Data) -> Data:
         rhs = rhs + d.tau
     if d.actuation is not None:
         rhs = rhs + d.actuation
-    return dataclasses.replace(d, qdd=jsl.cho_solve(jsl.cho_factor(d.M), rhs))
+    return dataclasses.replace(d, qdd=solve_spd(d.M, rhs))
 
 
 def forward(model, q, qd, tau=None, lengths: bool = False) -> Data:
