@@ -1,4 +1,4 @@
-"""Command-line entry point: ``musculax demo``, ``musculax id`` and ``musculax train-wrap``."""
+"""Command-line entry point: ``musculax demo``, ``id``, ``train-wrap``, ``animate``, ``plot``, ``view``, ``export-html``."""
 
 from __future__ import annotations
 
@@ -63,6 +63,131 @@ def run_id(model_path, motion_path, out_path, mass_kwargs=None, lowpass=None, ch
     return t.size
 
 
+def _size(value: str):
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 640x480, got {value!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"size must lie in 16–4096 px per side, got {value!r}")
+    return w, h
+
+
+def _camera(value: str):
+    from .viz.render import CAMERAS
+
+    if value in CAMERAS:
+        return value
+    try:
+        az, el = (float(v) for v in value.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"camera must be one of {', '.join(CAMERAS)} or AZIMUTH,ELEVATION "
+                                         f"in degrees, got {value!r}") from None
+    return az, el
+
+
+def _viz_options(p, model_positional=False, fps_default=30.0):
+    """Options shared by ``animate``, ``export-html`` and ``view``."""
+    if not model_positional:
+        p.add_argument("--model", required=True, help="OpenSim model file (.osim) the result belongs to")
+    p.add_argument("--geometry-path", action="append", default=[], metavar="DIR",
+                   help="another folder to search for mesh files (after the model's folder and its Geometry/); repeatable")
+    p.add_argument("--muscle-mass", type=_muscle_mass, default={"muscle_mass": "physiological"},
+                   metavar="none|physiological|FRACTION",
+                   help="muscle masses of the drawn mass points (default physiological; none: no mass points)")
+    p.add_argument("--color-by", choices=["auto", "activation", "tendon_force", "length", "none"], default="auto",
+                   help="muscle colours: activation or tendon force columns of the result (auto: the first "
+                        "present), else length change from the first frame")
+    p.add_argument("--fps", type=float, default=fps_default, help=f"frames per second of playback (default {fps_default:g})")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+
+
+def _mass_arg(kwargs):
+    """The ``muscle_mass`` argument of :mod:`musculax.viz` from the ``--muscle-mass`` option."""
+    if not kwargs:
+        return None
+    return kwargs.get("muscle_mass", kwargs)
+
+
+def _enable_compile_cache():
+    """Keep compiled programs between runs (``MUSCULAX_CACHE_DIR``, default ``~/.cache/musculax/jax``;
+    empty: off): drawing a wrapped OpenSim model compiles its paths for a minute or more."""
+    import os
+
+    root = os.environ.get("MUSCULAX_CACHE_DIR")
+    if root is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        root = os.path.join(base, "musculax", "jax")
+    if not root:
+        return
+    try:
+        os.makedirs(root, exist_ok=True)
+    except OSError:
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", root)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def _run_viz(args, prog):
+    """Run one of the drawing commands; one clear message and exit status 2 for bad input."""
+    import warnings
+
+    from .errors import ModelError, MotionError
+    from .io import OsimWarning
+    from .viz import MeshError, VizWarning
+
+    _enable_compile_cache()
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", VizWarning)
+            warnings.simplefilter("always", OsimWarning)
+            try:
+                out = _viz_command(args)
+            finally:
+                if not args.quiet:
+                    seen = set()
+                    for w in caught:
+                        if issubclass(w.category, (VizWarning, OsimWarning)) and str(w.message) not in seen:
+                            seen.add(str(w.message))
+                            kind = "warning" if issubclass(w.category, VizWarning) else "note"
+                            print(f"{prog}: {kind}: {w.message}", file=sys.stderr)
+    except (ModelError, MotionError, MeshError, FileNotFoundError, ValueError, RuntimeError) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    if out and not args.quiet:
+        print(f"{prog}: wrote {out}", file=sys.stderr)
+    return 0
+
+
+def _viz_command(args):
+    from . import viz
+
+    mass = _mass_arg(getattr(args, "muscle_mass", {}))
+    if args.command == "animate":
+        return viz.animate(args.model, args.result, args.out, geometry_path=args.geometry_path, camera=args.camera,
+                           fps=args.fps, speed=args.speed, size=args.size, color_by=args.color_by, scale=args.scale,
+                           mass_points=not args.no_mass_points, wrap_surfaces=not args.no_wrap_surfaces,
+                           muscles=args.muscles.split(",") if args.muscles else None, muscle_mass=mass,
+                           progress=not args.quiet, time=args.time, max_triangles=args.max_triangles)
+    if args.command == "export-html":
+        return viz.export_html(args.model, args.result, args.out, geometry_path=args.geometry_path, fps=args.fps,
+                               camera=args.camera, color_by=args.color_by, muscle_mass=mass, progress=not args.quiet)
+    if args.command == "view":
+        viz.view(args.model, args.result, host=args.host, port=args.port, geometry_path=args.geometry_path,
+                 fps=args.fps, color_by=args.color_by, muscle_mass=mass, block=True)
+        return None
+    if args.command == "plot":
+        model = None
+        if args.model:
+            from .io import load_osim
+
+            model = load_osim(args.model)
+        return viz.plot_result(args.result, args.out, columns=args.columns, compare=args.compare, model=model)
+    raise AssertionError(args.command)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["train-wrap"]:  # its own parser (musculax.wrapping.train) owns the options
@@ -90,7 +215,45 @@ def main(argv=None) -> int:
                    help="also write the padded frames outside the motion's time range, as OpenSim does")
     i.add_argument("--no-range-check", action="store_true", help="accept coordinates outside their ranges")
     i.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+    a = sub.add_parser("animate", help="render a result as a video (.mp4, .gif) or a still (.png), headless")
+    a.add_argument("result", help="storage file (.sto/.mot) with a column per coordinate (deg or rad per its header)")
+    a.add_argument("-o", "--out", required=True, help="output .mp4, .gif or .png (a still)")
+    _viz_options(a)
+    a.add_argument("--camera", type=_camera, default="front", help="front, side, top, back or AZIMUTH,ELEVATION (deg)")
+    a.add_argument("--size", type=_size, default=(640, 480), metavar="WxH", help="frame size in pixels (default 640x480)")
+    a.add_argument("--speed", type=float, default=1.0, help="playback speed, × real time (default 1)")
+    a.add_argument("--scale", type=float, default=None, metavar="M",
+                   help="visible height in metres (default: fitted to the whole motion, then fixed)")
+    a.add_argument("--time", type=float, default=None, help="for a .png: the time shown, s (default the first frame)")
+    a.add_argument("--muscles", default=None, metavar="A,B,…", help="draw only these muscles")
+    a.add_argument("--no-mass-points", action="store_true", help="do not draw the mass points")
+    a.add_argument("--no-wrap-surfaces", action="store_true", help="do not draw the wrap surfaces")
+    a.add_argument("--max-triangles", type=int, default=12000, help="decimate the bone meshes to about this many triangles")
+    h = sub.add_parser("export-html", help="write one self-contained HTML file that plays a result in a browser, offline")
+    h.add_argument("model", help="OpenSim model file (.osim)")
+    h.add_argument("result", help="storage file (.sto/.mot) with a column per coordinate")
+    h.add_argument("-o", "--out", required=True, help="output .html")
+    _viz_options(h, model_positional=True)
+    h.add_argument("--camera", choices=["front", "side", "top"], default="front", help="initial camera (default front)")
+    v = sub.add_parser("view", help="interactive 3D view of a model (and a result) in the browser, on localhost")
+    v.add_argument("model", help="OpenSim model file (.osim)")
+    v.add_argument("result", nargs="?", default=None, help="optional storage file (.sto/.mot) to play")
+    _viz_options(v, model_positional=True)
+    v.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1: this machine only)")
+    v.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    pl = sub.add_parser("plot", help="plot the columns of a storage file (and compare with another), units on every axis")
+    pl.add_argument("result", help="storage file (.sto/.mot)")
+    pl.add_argument("--columns", nargs="+", default=None, metavar="LABEL", help="columns to plot (default all)")
+    pl.add_argument("--compare", default=None, metavar="OTHER.sto",
+                    help="overlay another result (dashed) and shade the difference")
+    pl.add_argument("--model", default=None, help="model (.osim) that tells rotational from translational coordinates")
+    pl.add_argument("-o", "--out", default=None, help="output .png/.pdf/.svg (default: beside the result)")
+    pl.add_argument("-q", "--quiet", action="store_true", help="no messages")
     args = p.parse_args(argv)
+    if args.command in ("animate", "export-html", "view", "plot"):
+        if getattr(args, "fps", 1.0) <= 0 or getattr(args, "speed", 1.0) <= 0:
+            p.error("--fps and --speed must be positive")
+        return _run_viz(args, f"musculax {args.command}")
     if args.command == "demo":
         from .demo import run_demo
 

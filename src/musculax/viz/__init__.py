@@ -14,3 +14,12 @@ from .animate import Scene, animate, prepare, render_scene  # noqa: F401
 from .geometry import MeshError, VizWarning, body_parts, model_visuals, read_mesh, wrap_parts  # noqa: F401
 from .results import Motion, read_result  # noqa: F401
 from .html import export_html  # noqa: F401
+from .viewer import Viewer, view  # noqa: F401
+from .plots import (  # noqa: F401
+    plot_comparison,
+    plot_coordinates,
+    plot_joint_torques,
+    plot_muscles,
+    plot_result,
+    plot_storage,
+)
