@@ -2,9 +2,18 @@
 
 The demo's arm has the wrapping triceps (``models.arm(triceps=True)``, learned
 wrap mode) and a passive elbow spring that keeps the swinging elbow inside
-its anatomical range (an unlimited hinge hyperextends) and takes it back and
-forth through the triceps' wrap onset (≈ 92° flexion). ``triceps=False``
-gives the earlier demo (five muscles, no spring, released at (1.2, 0.4) rad).
+its anatomical range (an unlimited hinge hyperextends) and holds it in deep
+flexion (≈ 105–140°), where the triceps lies wrapped over the elbow cylinder
+all the time (its path bends 4–11 mm away from the straight line; the wrap
+begins at ≈ 93°). ``triceps=False`` gives the earlier demo (five muscles, no
+spring, released at (1.2, 0.4) rad).
+
+Outputs in the folder: ``arm_swing.png`` (figure), ``arm_swing.mp4`` (or
+``.gif`` without imageio-ffmpeg; the inertial run: whole arm and an elbow
+close-up in the humerus frame, mass points as dots) and the two runs as
+OpenSim storage files ``arm_swing_inertial.sto`` / ``arm_swing_massless.sto``
+(coordinates and speeds, rad and rad/s), which ``musculax plot --compare``,
+``musculax animate`` and ``musculax export-html`` read.
 """
 
 from __future__ import annotations
@@ -22,14 +31,17 @@ from . import models
 from .dynamics import kinetic_energy, total_energy
 from .integrators import State, simulate
 from .kinematics import body_transforms
-from .models.arm import TRICEPS
+from .models.arm import DE_LEVA, TRICEPS
 from .paths import mass_point_positions, moment_arms, muscle_lengths
 
 #: the demo's passive elbow spring: (stiffness N·m/rad, rest angle rad); a stand-in for the passive
-#: tissue and joint limits of a real elbow (ours: stiff enough to hold the swing inside 0–149°)
-ELBOW_SPRING = (10.0, 1.75)
+#: tissue and joint limits of a real elbow (ours: holds the swinging elbow in ≈ 105–140°, inside the
+#: 0–149° range and inside the triceps' wrapping range, ≈ 93° to the side switch at ≈ 157°)
+ELBOW_SPRING = (20.0, 2.3)
 #: release state of the triceps demo (shoulder, elbow) rad: elbow at the spring's rest angle, from rest
-Q0_TRICEPS = (1.2, 1.75)
+Q0_TRICEPS = (1.2, 2.3)
+#: frames per second of the demo's animation
+ANIMATION_FPS = 25
 Q0_PLAIN = (1.2, 0.4)
 
 
@@ -130,14 +142,51 @@ def _pick_frames(wrapped, n_frames=4):
     return sorted(set(frames))
 
 
-def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator="rk4", quiet=False, triceps=True):
+def _write_result(path, model, run, label, dt, integrator):
+    """One run as an OpenSim storage file: time, coordinates (rad) and speeds (rad/s), OpenSim 4 state labels."""
+    from .io import Storage, write_storage
+
+    qd = np.gradient(run["q"], run["t"], axis=0) if "qd" not in run else run["qd"]
+    labels = ["time"] + list(model.coordinate_names) + [f"{c}_speed" for c in model.coordinate_names]
+    header = ["musculax demo", "version=1", f"nRows={len(run['t'])}", f"nColumns={len(labels)}", "inDegrees=no",
+              f"musculax demo: {label}, {integrator}, dt={dt:g} s"]
+    write_storage(path, Storage(header, labels, np.column_stack([run["t"], run["q"], qd])))
+    return path
+
+
+def _write_animation(out_dir: Path, model, t, q, triceps):
+    """The inertial run as a video: the whole arm (left) and, with the triceps, an elbow close-up drawn in
+    the humerus frame (right). MP4 when imageio-ffmpeg is installed, else a GIF. Returns the path."""
+    from .viz import prepare, render_scene
+    from .viz.animate import _write_frames
+
+    try:
+        import imageio_ffmpeg  # noqa: F401
+        ext = ".mp4"
+    except ImportError:
+        ext = ".gif"
+    scene = prepare(model, (t, q), fps=ANIMATION_FPS, color_by="length")
+    whole = render_scene(scene, camera="side", size=(480, 480), title="example arm, inertial muscles")
+    panels = [whole]
+    if triceps:
+        elbow = (0.0, -DE_LEVA["upper_arm"][1] + 0.03, 0.0)  # 3 cm above the elbow centre, humerus frame
+        panels.append(render_scene(scene, camera="side", size=(480, 480), follow="humerus", centre=elbow,
+                                   scale=0.16, title="elbow close-up, humerus frame"))
+    path = out_dir / f"arm_swing{ext}"
+    _write_frames(str(path), ext, np.concatenate(panels, axis=2), ANIMATION_FPS)
+    return path
+
+
+def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator="rk4", quiet=False, triceps=True,
+             animation=True):
     """Simulate the arm twice (muscle mass in the muscles / lumped in the segments).
 
     Both models have the same total mass. ``triceps``: the arm has the wrapping
     triceps (learned wrap mode) and the elbow spring :data:`ELBOW_SPRING`
     (default; released at :data:`Q0_TRICEPS`), else the five-muscle arm without
     spring (released at :data:`Q0_PLAIN`). Returns a dict of summary numbers and
-    writes ``arm_swing.png`` into ``out_dir``.
+    writes ``arm_swing.png``, the two runs (``arm_swing_inertial.sto``,
+    ``arm_swing_massless.sto``) and (``animation``) ``arm_swing.mp4`` into ``out_dir``.
     """
     t_start = time.perf_counter()
     if q0 is None:
@@ -150,7 +199,8 @@ def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator
     for label, m in (("inertial muscles", inertial), ("massless muscles", massless)):
         tr = simulate(m, s0, None, dt=dt, n_steps=n, integrator=integrator)
         E, KE = _per_frame(lambda q, qd, m=m: (total_energy(m, q, qd), kinetic_energy(m, q, qd)), tr.q, tr.qd)
-        runs[label] = dict(t=np.asarray(tr.t), q=np.asarray(tr.q), E=np.asarray(E), KE=np.asarray(KE))
+        runs[label] = dict(t=np.asarray(tr.t), q=np.asarray(tr.q), qd=np.asarray(tr.qd), E=np.asarray(E),
+                           KE=np.asarray(KE))
     a, b = runs["inertial muscles"], runs["massless muscles"]
     dq = np.abs(a["q"] - b["q"])
     drift = {k: float(np.max(np.abs(r["E"] - r["E"][0])) / np.max(r["KE"])) for k, r in runs.items()}
@@ -219,6 +269,10 @@ def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator
     _save_figure(fig, path)
     plt.close(fig)
     summary["figure"] = str(path)
+    summary["results"] = [str(_write_result(Path(out_dir) / f"arm_swing_{k.split()[0]}.sto", inertial, r, k, dt,
+                                            integrator)) for k, r in runs.items()]
+    if animation:
+        summary["animation"] = str(_write_animation(Path(out_dir), inertial, a["t"], a["q"], triceps))
     summary["wall_time_s"] = time.perf_counter() - t_start
     if not quiet:
         print(format_summary(summary))
@@ -249,5 +303,9 @@ def format_summary(s) -> str:
     lines.append("  (with path points the inertial run's energy steps where a mass point passes a path point:")
     lines.append("   the sliding material turns a corner there, so its velocity jumps; see docs/ARCHITECTURE.md)")
     lines.append(f"  figure: {s['figure']}")
+    if s.get("animation"):
+        lines.append(f"  animation: {s['animation']}")
+    for r in s.get("results", []):
+        lines.append(f"  result: {r}  (musculax plot / animate / export-html read it)")
     lines.append(f"  wall time {s['wall_time_s']:.1f} s (including compilation)")
     return "\n".join(lines)

@@ -7,16 +7,18 @@ METHOD §5.2) to the radial tuberosity on the forearm, so it crosses shoulder
 and elbow and its material slides through the path points.
 
 ``arm(triceps=True)`` adds ``triceps_medial`` (Type III, METHOD §5.3): from
-the posterior humeral shaft to the olecranon, wrapping over a cylinder fixed
-on the humerus at the elbow joint centre, its axis the elbow flexion axis
-(Holzbaur's "TRI" cylinder). Its straight line clears the cylinder up to
-about 92° of elbow flexion; beyond, it would cut through the elbow and the
-path wraps round the back of the cylinder (moment arm = the radius, 1.6 cm,
-extensor). Two-point muscle, so the wrap's geometry is set by the olecranon's
-angle about the elbow: the shorter side of the cylinder switches from the
-back to the front where origin, elbow centre and insertion line up (≈ 155°
-of flexion here, beyond the 149° range; the insertion is placed to keep it
-there), and the wrapped arc can span at most ≈ 60° of elbow motion before it.
+the posterior humeral shaft (Holzbaur's TRImed origin) to the olecranon,
+wrapping over a cylinder fixed on the humerus at the elbow joint centre, its
+axis the elbow flexion axis (Holzbaur's "TRI" cylinder). Its straight line
+clears the cylinder up to about 93° of elbow flexion; beyond, it would cut
+through the elbow and the path wraps round the back of the cylinder (moment
+arm = the radius, 1.6 cm, extensor), bending up to 12 mm away from the
+straight line at the range end. Two-point muscle, so the wrap's geometry is
+set by the olecranon's angle about the elbow: the shorter side of the
+cylinder switches from the back to the front where origin, elbow centre and
+insertion line up (≈ 157° of flexion here, beyond the 149° range; the
+insertion is placed to keep it there), and the wrapped arc can span at most
+≈ 60° of elbow motion before it (so the demo swings the elbow in 105–140°).
 The default arm has no wrapped muscle.
 
 Sources of the numbers (published values; the geometry is ours):
@@ -37,9 +39,10 @@ Sources of the numbers (published values; the geometry is ours):
   (2005), TRImed — F_max 624.3 N, optimal fibre length 0.1138 m, tendon slack
   length 0.0908 m, pennation 9° (the values of their model, as shipped in
   OpenSim's arm26), and their "TRI" wrapping cylinder on the humerus at the
-  elbow: radius 0.016 m, length 0.05 m. Origin and insertion are ours, placed
-  as TRImed's (posterior humeral shaft below the radial groove; olecranon),
-  without TRImed's path points so that the learned wrap mode applies.
+  elbow: radius 0.016 m, length 0.05 m. The origin is TRImed's (arm26's
+  TRImed-P1, at its offset from the elbow centre); the insertion is ours, on
+  the olecranon, without TRImed's path points so that the learned wrap mode
+  applies (see :data:`TRICEPS`).
 
 Frames follow OpenSim: x anterior, y up, z to the right; both hinges rotate
 about +z, so positive angles are flexion. Ground is the thorax/scapula with
@@ -81,12 +84,19 @@ PATH_POINTS = {
 }
 
 
-# the wrapping triceps (``arm(triceps=True)``): Holzbaur 2005, medial head (TRImed) parameters. Origin
-# (ours) on the posterior humeral shaft, 0.15 m above the elbow centre; insertion (ours) on the
-# olecranon, 1.9 cm from the elbow centre (the forearm frame's origin), posterior-proximal in extension
-# (the olecranon tip sits in the olecranon fossa), at 119° from anterior: the wrap begins at ≈ 92°
-# flexion and the side switch (see the module docstring) falls at ≈ 155°, past the 149° range end.
-TRICEPS = dict(name="triceps_medial", origin=("humerus", (-0.010, -0.13, 0.0)),
+# the wrapping triceps (``arm(triceps=True)``): Holzbaur 2005, medial head (TRImed) parameters. Origin:
+# TRImed's origin in Holzbaur's model (arm26's TRImed-P1, r_humerus (−0.00838, −0.13695)), placed at
+# the same offset from the elbow centre (arm26's elbow at (0.0061, −0.2904)): 1.45 cm posterior,
+# 0.1535 m above it. Insertion (ours) on the olecranon, 1.9 cm from the elbow centre (the forearm
+# frame's origin), posterior-proximal in extension (the olecranon tip sits in the olecranon fossa),
+# at 119° from anterior: the wrap begins at ≈ 93° flexion and the side switch (see the module
+# docstring) falls at ≈ 157°, past the 149° range end. (TRImed's own insertion, arm26's P5, lies
+# 154° from anterior: as a two-point muscle it would switch sides at ≈ 125°, inside the range;
+# Holzbaur's path keeps it posterior through path points on the humerus, which the learned mode
+# does not take.)
+_TRIMED_ORIGIN = (-0.00838 - 0.0061, -0.13695 + 0.2904)  # arm26 TRImed-P1 relative to arm26's elbow centre, m
+TRICEPS = dict(name="triceps_medial",
+               origin=("humerus", (_TRIMED_ORIGIN[0], -DE_LEVA["upper_arm"][1] + _TRIMED_ORIGIN[1], 0.0)),
                insertion=("forearm", (-0.009, 0.0165, 0.0)), max_isometric_force=624.3,
                optimal_fiber_length=0.1138, tendon_slack_length=0.0908, pennation_angle=np.radians(9.0))
 # Holzbaur's "TRI" cylinder: radius 0.016 m, length 0.05 m, centred at the elbow joint centre, axis z

@@ -193,7 +193,7 @@ def _write_frames(out, ext, images, fps):
 
 def animate(model, trajectory, out=None, *, geometry_path=(), camera="front", fps=30.0, speed=1.0, size=(640, 480),
             color_by="auto", scale=None, max_triangles=12000, mass_points=True, wrap_surfaces=True, muscles=None,
-            muscle_mass="physiological", title=None, progress=False, time=None):
+            muscle_mass="physiological", title=None, progress=False, time=None, annotate=True):
     """Render ``model`` along ``trajectory`` to ``out`` (``.mp4``, ``.gif``, or ``.png``: one still).
 
     ``model``: a :class:`~musculax.Model` or an ``.osim`` path (its meshes are looked up in the
@@ -205,6 +205,7 @@ def animate(model, trajectory, out=None, *, geometry_path=(), camera="front", fp
     motion, then fixed); ``size``: (width, height) px (even for MP4); ``fps`` frames per second
     of video, showing ``speed`` × real time: ⌊duration · fps / speed⌋ + 1 frames. ``muscles``: names
     to draw (default all). ``time``: for a ``.png``, the time shown (default the first frame).
+    ``annotate``: title, time and colour bar on the frames.
     ``out=None`` returns the frames (n, H, W, 3) uint8 instead of writing them.
     Returns ``out`` (or the frames).
     """
@@ -231,17 +232,44 @@ def animate(model, trajectory, out=None, *, geometry_path=(), camera="front", fp
                     fps=fps_prep, speed=speed, muscle_mass=muscle_mass, progress=progress)
     only = [int(np.argmin(np.abs(scene.frames.t - tt)))] if still else None
     images = render_scene(scene, camera=camera, size=size, scale=scale, mass_points=mass_points,
-                          wrap_surfaces=wrap_surfaces, muscles=muscles, title=title, progress=progress, only=only)
+                          wrap_surfaces=wrap_surfaces, muscles=muscles, title=title, progress=progress, only=only,
+                          annotate=annotate)
     if out is None:
         return images
     _write_frames(out, ext, images, fps)
     return out
 
 
+def _in_body_frame(fr, b):
+    """``fr`` seen from body ``b``: every pose and point expressed in that body's frame."""
+    import dataclasses
+
+    Rb, pb = fr.R[:, b], fr.p[:, b]
+    R = np.einsum("nji,nkjl->nkil", Rb, fr.R)
+    p = np.einsum("nji,nkj->nki", Rb, fr.p - pb[:, None])
+
+    def pts(x):
+        return np.einsum("nji,n...j->n...i", Rb, x - pb.reshape((len(pb),) + (1,) * (x.ndim - 2) + (3,)))
+
+    return dataclasses.replace(fr, R=R, p=p, paths=pts(fr.paths), points=pts(fr.points) if fr.points.size else fr.points)
+
+
 def render_scene(scene, camera="front", size=(640, 480), scale=None, mass_points=True, wrap_surfaces=True,
-                 muscles=None, title=None, progress=False, only=None):
-    """Frames (n, H, W, 3) uint8 of a prepared :class:`Scene` (``only``: those frame indices)."""
+                 muscles=None, title=None, progress=False, only=None, follow=None, centre=None, annotate=True):
+    """Frames (n, H, W, 3) uint8 of a prepared :class:`Scene` (``only``: those frame indices).
+
+    ``follow``: a body name; the camera moves with that body (everything drawn in its frame, e.g.
+    an elbow close-up that stays put while the arm swings). ``centre`` (3,) m: the point (in that
+    frame, or the world) at the middle of the picture; with ``scale`` (visible height, m) a fixed zoom.
+    ``annotate``: draw the title, the time and the colour bar.
+    """
     model, fr = scene.model, scene.frames
+    if follow is not None:
+        if follow not in model.body_names:
+            raise ValueError(f"unknown body {follow!r}; the model has {', '.join(model.body_names)}")
+        fr = _in_body_frame(fr, model.body_names.index(follow))
+        scene = Scene(scene.model, scene.osim_path, scene.parts, scene.wraps, scene.motion, fr, scene.colours,
+                      scene.colorbar)
     parts = scene.parts + (scene.wraps if wrap_surfaces else [])
     visible = None
     if muscles is not None:
@@ -251,8 +279,11 @@ def render_scene(scene, camera="front", size=(640, 480), scale=None, mass_points
         visible = np.array([m in muscles for m in model.muscle_names])
     w, h = (int(v) for v in size)
     view = fit_view(scene.bounds(), camera, (w, h), half_height=None if scale is None else scale / 2)
+    if centre is not None:
+        view.centre = (np.asarray(centre, float) @ view.axes.T)[:2]
     name = title if title is not None else (os.path.basename(scene.osim_path) if scene.osim_path else "musculax")
-    r = Renderer(parts, view, colorbar=scene.colorbar, title=name,
+    r = Renderer(parts, view, colorbar=scene.colorbar if annotate else None, title=name if annotate else "",
+                 show_time=annotate,
                  muscle_width_px=max(2.5, 4.5 * h / 480), point_px=max(2.0, 3.2 * h / 480))
     it = range(fr.n) if only is None else list(only)
     if progress and len(it) > 1:

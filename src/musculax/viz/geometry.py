@@ -484,7 +484,8 @@ def fallback_shape(model, body):
     """A simple bone for body index ``body``: tapered rods from its joint centre to each child's joint centre.
 
     A body without children gets one rod from its joint centre to its farthest muscle attachment
-    or twice its centre of mass, whichever is farther; sizes scale with the rod (radius 7 % of its length, 4–25 mm).
+    or twice its centre of mass, whichever is farther; the rod's radius is 3.5 % of its length (3–15 mm),
+    thin enough not to hide the muscles that run along the bone.
     Returns vertices (V, 3) m in the body frame and faces (F, 3), or ``None`` when nothing is known.
     """
     own, kids = joint_centres(model)
@@ -505,7 +506,7 @@ def fallback_shape(model, body):
         L = float(np.linalg.norm(np.asarray(e) - start))
         if L < 1e-3:
             continue
-        r = float(np.clip(0.07 * L, 0.004, 0.025))
+        r = float(np.clip(0.035 * L, 0.003, 0.015))
         v, f = tube(start, e, r, n=10, radius_b=0.6 * r)
         vs.append(v)
         fs.append(f + n)

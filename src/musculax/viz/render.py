@@ -123,7 +123,8 @@ class Renderer:
     vmax)`` or ``None``; ``title``: text at the top left.
     """
 
-    def __init__(self, parts, view, muscle_width_px=3.0, point_px=4.5, colorbar=None, title="", dpi=100):
+    def __init__(self, parts, view, muscle_width_px=3.0, point_px=4.5, colorbar=None, title="", dpi=100,
+                 show_time=True):
         import matplotlib
 
         matplotlib.use("Agg", force=False)
@@ -131,7 +132,7 @@ class Renderer:
         from matplotlib.collections import PolyCollection
         from matplotlib.figure import Figure
 
-        self.parts, self.view = parts, view
+        self.parts, self.view, self.show_time = parts, view, show_time
         self.muscle_width = muscle_width_px * view.metres_per_pixel
         self.point_r = point_px * view.metres_per_pixel
         w, h = view.width, view.height
@@ -210,7 +211,7 @@ class Renderer:
         self.coll.set_verts(P[order])
         self.coll.set_facecolor(np.concatenate(face)[order])
         self.coll.set_edgecolor(np.concatenate(edge)[order])
-        self.time_text.set_text("" if time is None else f"t = {time:6.3f} s")
+        self.time_text.set_text("" if time is None or not self.show_time else f"t = {time:6.3f} s")
         self.canvas.draw()
         return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
 
