@@ -551,11 +551,11 @@ def body_parts(model, osim_path=None, geometry_path=(), max_triangles=None, warn
     ``geometry_path``: extra folders to search for meshes (after the model's folder and its
     ``Geometry/``). ``max_triangles``: decimate the meshes (VTK) to about this many triangles
     in all (``None``: keep them). Missing and unreadable meshes are reported in one
-    :class:`VizWarning` each kind (``warn=False``: silent); bodies left without geometry get
-    :func:`fallback_shape`. Models built in Python (no ``osim_path``) get fallback shapes.
+    :class:`VizWarning` each kind (``warn=False``: silent); a body that lost a mesh also gets
+    :func:`fallback_shape` (a body the file puts no geometry on stays undrawn, as in OpenSim). Models built in Python (no ``osim_path``) get fallback shapes.
     """
     names = list(model.body_names)
-    parts, missing, bad, covered = [], [], [], set()
+    parts, missing, bad, covered, lost = [], [], [], set(), set()
     had_mesh = set()
     if osim_path is not None:
         model_dir = os.path.dirname(os.path.abspath(os.fspath(osim_path)))
@@ -587,20 +587,25 @@ def body_parts(model, osim_path=None, geometry_path=(), max_triangles=None, warn
             v, f = decimate(v, f, keep / len(f))
             parts.append(Part(b, _transform(vis, v), f, vis.color, vis.opacity, vis.file))
             covered.add(b)
+        # a body that lost a mesh gets the simple shape too (the lost one may be its main bone)
+        lost = {names.index(bb) for _, bb in missing + bad}
+        covered -= lost
         if warn and missing:
             files = ", ".join(sorted({m for m, _ in missing}))
-            bodies = sorted({bb for _, bb in missing if names.index(bb) not in covered})
+            bodies = sorted({bb for _, bb in missing})
             warnings.warn(VizWarning(
                 f"{len({m for m, _ in missing})} mesh file(s) not found (searched {', '.join(searched)}): {files}"
                 + (f"; drawing simple shapes for {', '.join(bodies)}" if bodies else "")), stacklevel=2)
         if warn and bad:
-            bodies = sorted({bb for _, bb in bad if names.index(bb) not in covered})
+            bodies = sorted({bb for _, bb in bad})
             warnings.warn(VizWarning("; ".join(sorted({m for m, _ in bad}))
                                      + (f"; drawing simple shapes for {', '.join(bodies)}" if bodies else "")),
                           stacklevel=2)
     for b in range(model.nb):
         if b in covered or (b == 0 and b not in had_mesh):
             continue  # ground is drawn only from its own meshes (or their stand-in when they are missing)
+        if osim_path is not None and b not in lost:
+            continue  # a body the file draws nothing on stays undrawn, as in OpenSim
         sh = fallback_shape(model, b)
         if sh is not None:
             parts.append(Part(b, sh[0], sh[1], BONE, 1.0, "fallback", fallback=True))
