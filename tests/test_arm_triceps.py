@@ -51,11 +51,43 @@ def test_wraps_over_part_of_the_range(sweep):
     d = L - L0
     assert np.all(d >= -1e-12)  # the wrapped path is never shorter than the straight line
     on = d > 1e-7
-    # straight (equal lengths) from extension to ≈ 92°, wrapped from there to the range end (149°)
+    # straight (equal lengths) from extension to ≈ 92.5°, wrapped from there to the range end (149°)
     assert np.all(np.abs(d[ELBOW < np.radians(88)]) < 1e-12)
     assert np.all(on[ELBOW > np.radians(96)])
     assert 0.3 < on.mean() < 0.5
-    assert d.max() > 5e-3  # ≈ 6.6 mm at 149°
+    assert d.max() > 5e-3  # ≈ 6.2 mm at 149°
+
+
+def _line_circle_distance(theta):
+    """Distance (m) of the straight segment origin–insertion from the TRI cylinder's axis at elbow flexion
+    ``theta`` (rad), in the humerus frame's sagittal plane: plain geometry, independent of the wrapping code."""
+    from musculax.models.arm import DE_LEVA
+
+    c = np.array([0.0, -DE_LEVA["upper_arm"][1]])  # the cylinder sits on the elbow axis
+    o = np.asarray(TRICEPS["origin"][1][:2])
+    R = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    i = c + R @ np.asarray(TRICEPS["insertion"][1][:2])  # forearm frame origin = elbow centre
+    e = (i - o) / np.linalg.norm(i - o)
+    t = np.clip((c - o) @ e, 0.0, np.linalg.norm(i - o))
+    return float(np.linalg.norm(c - o - t * e))
+
+
+def test_wrap_onset_and_side_switch_match_the_geometry(wrapped):
+    """The library's wrap onset is where the straight line first touches the cylinder (r = 1.6 cm), and the
+    side switch (origin, axis and insertion in line) lies beyond the 149° range end."""
+    from musculax.models.arm import DE_LEVA, TRICEPS_WRAP
+
+    grid = np.radians(np.linspace(85.0, 100.0, 301))
+    geo = grid[np.argmax([_line_circle_distance(th) < TRICEPS_WRAP["radius"] for th in grid])]
+    straight = mx.models.arm(triceps=True, triceps_wrap=False)
+    q = jnp.stack([jnp.full(grid.shape, 0.4), jnp.asarray(grid)], 1)
+    d = np.asarray(mx.muscle_lengths(wrapped, q))[:, -1] - np.asarray(mx.muscle_lengths(straight, q))[:, -1]
+    lib = grid[np.argmax(d > 1e-9)]
+    assert abs(np.degrees(lib - geo)) <= 0.1  # ≈ 92.5°
+    o = np.asarray(TRICEPS["origin"][1][:2]) - [0.0, -DE_LEVA["upper_arm"][1]]
+    i = np.asarray(TRICEPS["insertion"][1][:2])
+    switch = (np.degrees(np.arctan2(o[1], o[0]) - np.arctan2(i[1], i[0])) + 180.0) % 360.0
+    assert 150.0 < switch < 160.0  # ≈ 157°
 
 
 def test_moment_arm_extensor_and_plausible(sweep):
