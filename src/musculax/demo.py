@@ -157,8 +157,7 @@ def _write_result(path, model, run, label, dt, integrator):
 def _write_animation(out_dir: Path, model, t, q, triceps):
     """The inertial run as a video: the whole arm (left) and, with the triceps, an elbow close-up drawn in
     the humerus frame (right). MP4 when imageio-ffmpeg is installed, else a GIF. Returns the path."""
-    from .viz import prepare, render_scene
-    from .viz.animate import _write_frames
+    from .viz import prepare, render_scene, write_frames
 
     try:
         import imageio_ffmpeg  # noqa: F401
@@ -173,7 +172,7 @@ def _write_animation(out_dir: Path, model, t, q, triceps):
         panels.append(render_scene(scene, camera="side", size=(480, 480), follow="humerus", centre=elbow,
                                    scale=0.16, title="elbow close-up, humerus frame"))
     path = out_dir / f"arm_swing{ext}"
-    _write_frames(str(path), ext, np.concatenate(panels, axis=2), ANIMATION_FPS)
+    write_frames(path, np.concatenate(panels, axis=2), ANIMATION_FPS)
     return path
 
 

@@ -10,7 +10,7 @@
 Bone meshes: :mod:`.geometry` (OpenSim's search places, VTK reader, fallback shapes).
 """
 
-from .animate import Scene, animate, prepare, render_scene  # noqa: F401
+from .animate import Scene, animate, prepare, render_scene, write_frames  # noqa: F401
 from .geometry import MeshError, VizWarning, body_parts, model_visuals, read_mesh, wrap_parts  # noqa: F401
 from .results import Motion, read_result  # noqa: F401
 from .html import export_html  # noqa: F401

@@ -123,14 +123,17 @@ class Scene:
 
 
 def prepare(model, trajectory, *, geometry_path=(), max_triangles=6000, color_by="auto", fps=None, speed=1.0,
-            muscle_mass="physiological", progress=False, samples=None):
+            muscle_mass="physiological", progress=False, samples=None, osim_path=None):
     """A :class:`Scene`: load the model and the motion, read the meshes, evaluate every frame.
 
-    ``fps``: resample the motion at that many frames per second of playback (``None``: its own rows).
+    ``model``: a :class:`~musculax.Model` (drawn from ``osim_path``'s meshes when given, else with
+    simple shapes) or an ``.osim`` path. ``fps``: resample the motion at that many frames per
+    second of playback (``None``: its own rows).
     """
     from .scene import PATH_SAMPLES
 
-    model, osim_path = load_model(model, muscle_mass)
+    model, path = load_model(model, muscle_mass)
+    osim_path = path or osim_path
     motion = as_motion(model, trajectory)
     if fps is not None:
         motion = motion.resample(fps, speed)
@@ -146,7 +149,9 @@ def prepare(model, trajectory, *, geometry_path=(), max_triangles=6000, color_by
     return Scene(model, osim_path, parts, wraps, motion, frames, colours, colorbar)
 
 
-def _write_frames(out, ext, images, fps):
+def write_frames(out, images, fps):
+    """Write frames (n, H, W, 3) uint8 to ``out`` (.mp4, .gif, .png: the first frame), atomically."""
+    out, ext = check_output(out)
     if ext == ".png":
         from PIL import Image
 
@@ -218,25 +223,25 @@ def animate(model, trajectory, out=None, *, geometry_path=(), camera="front", fp
     if still:
         # a still: the motion on a coarse grid (for the framing and the colour scale of the whole
         # motion) plus the requested time; only that frame is drawn
-        model, path0 = load_model(model, muscle_mass)
+        model, osim_path = load_model(model, muscle_mass)
         mot = as_motion(model, trajectory)
         tt = float(mot.t[0] if time is None else time)
         if not mot.t[0] - 1e-12 <= tt <= mot.t[-1] + 1e-12:
             raise ValueError(f"time {tt} s is outside the motion ({mot.t[0]:g} … {mot.t[-1]:g} s)")
         grid = np.unique(np.r_[np.linspace(mot.t[0], mot.t[-1], 24), tt])
         trajectory, fps_prep = mot.at(grid), None
-        model = path0 or model
     else:
+        model, osim_path = load_model(model, muscle_mass)
         fps_prep = fps
     scene = prepare(model, trajectory, geometry_path=geometry_path, max_triangles=max_triangles, color_by=color_by,
-                    fps=fps_prep, speed=speed, muscle_mass=muscle_mass, progress=progress)
+                    fps=fps_prep, speed=speed, progress=progress, osim_path=osim_path)
     only = [int(np.argmin(np.abs(scene.frames.t - tt)))] if still else None
     images = render_scene(scene, camera=camera, size=size, scale=scale, mass_points=mass_points,
                           wrap_surfaces=wrap_surfaces, muscles=muscles, title=title, progress=progress, only=only,
                           annotate=annotate)
     if out is None:
         return images
-    _write_frames(out, ext, images, fps)
+    write_frames(out, images, fps)
     return out
 
 
@@ -284,7 +289,7 @@ def render_scene(scene, camera="front", size=(640, 480), scale=None, mass_points
     name = title if title is not None else (os.path.basename(scene.osim_path) if scene.osim_path else "musculax")
     r = Renderer(parts, view, colorbar=scene.colorbar if annotate else None, title=name if annotate else "",
                  show_time=annotate,
-                 muscle_width_px=max(2.5, 4.5 * h / 480), point_px=max(2.0, 3.2 * h / 480))
+                 muscle_width_px=max(2.5, 5.0 * h / 480), point_px=max(2.0, 2.7 * h / 480))
     it = range(fr.n) if only is None else list(only)
     if progress and len(it) > 1:
         from tqdm import tqdm
@@ -298,4 +303,5 @@ def render_scene(scene, camera="front", size=(640, 480), scale=None, mass_points
     return np.stack(images)
 
 
-__all__ = ["Motion", "Scene", "animate", "check_output", "load_model", "muscle_colours", "prepare", "render_scene"]
+__all__ = ["Motion", "Scene", "animate", "check_output", "load_model", "muscle_colours", "prepare", "render_scene",
+           "write_frames"]

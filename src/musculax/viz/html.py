@@ -24,7 +24,7 @@ import numpy as np
 from ..io.files import write_atomic
 
 #: cube-root scaling of the mass-point spheres: the heaviest point's radius as a fraction of the model's size
-POINT_RADIUS = 0.006
+POINT_RADIUS = 0.0045
 MUSCLE_RADIUS = 0.0035
 
 
@@ -92,13 +92,14 @@ def export_html(model, trajectory, out, *, geometry_path=(), fps=30.0, speed=1.0
     Arguments as :func:`musculax.viz.animate` (``fps``: frames stored per second of playback at
     1×; the page plays at the motion's own times). Returns ``out``.
     """
-    from .animate import prepare
+    from .animate import load_model, prepare
 
     out = os.fspath(out)
     folder = os.path.dirname(os.path.abspath(out))
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"output folder does not exist: {folder}")
+    model, path = load_model(model, muscle_mass)
     scene = prepare(model, trajectory, geometry_path=geometry_path, max_triangles=max_triangles, color_by=color_by,
-                    fps=fps, speed=speed, muscle_mass=muscle_mass, progress=progress)
+                    fps=fps, speed=speed, progress=progress, osim_path=path)
     write_atomic(out, page(scene, camera, title))
     return out

@@ -125,10 +125,7 @@ class Renderer:
 
     def __init__(self, parts, view, muscle_width_px=3.0, point_px=4.5, colorbar=None, title="", dpi=100,
                  show_time=True):
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.backends.backend_agg import FigureCanvasAgg  # no pyplot: the user's backend is left alone
         from matplotlib.collections import PolyCollection
         from matplotlib.figure import Figure
 
@@ -149,7 +146,7 @@ class Renderer:
         ax.add_collection(self.coll)
         self.text = ax.text(0.02, 0.975, title, transform=ax.transAxes, color="0.92", fontsize=9, va="top",
                             family="DejaVu Sans")
-        self.time_text = ax.text(0.98, 0.975, "", transform=ax.transAxes, color="0.92", fontsize=9, va="top",
+        self.time_text = ax.text(0.98, 0.025, "", transform=ax.transAxes, color="0.92", fontsize=9, va="bottom",
                                  ha="right", family="DejaVu Sans Mono")
         # light from the viewer's upper left, in world coordinates
         self.light = view.axes.T @ (np.array([-0.35, 0.45, 0.82]) / np.linalg.norm([-0.35, 0.45, 0.82]))
@@ -159,9 +156,9 @@ class Renderer:
             from matplotlib.colors import Normalize
 
             label, cmap, vmin, vmax = colorbar
-            cax = self.fig.add_axes((0.03, 0.895, 0.30, 0.02))
+            cax = self.fig.add_axes((0.05, 0.895, 0.36, 0.02))
             cb = self.fig.colorbar(cm.ScalarMappable(Normalize(vmin, vmax), cmap), cax=cax, orientation="horizontal")
-            cb.set_label(label, color="0.92", fontsize=8)
+            cb.set_label(label, color="0.92", fontsize=7)
             cb.ax.tick_params(colors="0.92", labelsize=7)
             cb.outline.set_edgecolor("0.6")
 

@@ -217,11 +217,10 @@ def view(model, trajectory=None, *, host="127.0.0.1", port=8080, geometry_path=(
     from .animate import load_model, prepare
 
     m, path = load_model(model, muscle_mass)
-    if trajectory is None:
-        trajectory = (np.zeros(1), np.asarray(m.q_default)[None])
-        fps = None
-    scene = prepare(path or m, trajectory, geometry_path=geometry_path, max_triangles=max_triangles,
-                    color_by=color_by if trajectory is not None else "none", fps=fps, muscle_mass=muscle_mass)
+    if trajectory is None:  # the model at its default pose
+        trajectory, fps, color_by = (np.zeros(1), np.asarray(m.q_default)[None]), None, "none"
+    scene = prepare(m, trajectory, geometry_path=geometry_path, max_triangles=max_triangles, color_by=color_by,
+                    fps=fps, osim_path=path)
     v = Viewer(scene, host=host, port=port, verbose=verbose)
     if block:
         print(f"musculax view: serving {v.url} (Ctrl-C to stop)", flush=True)
