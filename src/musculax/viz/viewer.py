@@ -68,6 +68,13 @@ class Viewer:
         self.muscle_thickness = 2 * MUSCLE_RADIUS * max(size, 0.3)
         self.point_radius = POINT_RADIUS * max(size, 0.3)
         srv.scene.set_up_direction("+y")
+        # start looking at the model from its right side (OpenSim's default view), all of it in sight
+        lo, hi = pts.min(0), pts.max(0)
+        centre = (lo + hi) / 2
+        cam = srv.initial_camera
+        cam.look_at = tuple(centre)
+        cam.position = tuple(centre + np.array([0.25, 0.1, 1.0]) * 1.1 * size / (2 * np.tan(cam.fov / 2)))
+        cam.up = (0.0, 1.0, 0.0)
         self.body_nodes = [srv.scene.add_frame(f"/bodies/{name or 'ground'}", show_axes=False)
                            for name in model.body_names]
         self.wrap_nodes = []
