@@ -45,6 +45,7 @@ def test_arm26_meshes_resolve_to_bodies():
     assert 0.25 < np.ptp(v[:, 1]) < 0.35  # the humerus is ≈ 0.3 m long (metres in the file)
 
 
+@pytest.mark.filterwarnings("ignore::musculax.io.OsimWarning")  # its two actuators are not loaded
 def test_pendulum_meshes_scaled_on_offset_frames_and_a_damaged_mesh(tmp_path):
     d = tmp_path / "pendulum"
     (d / "Geometry").mkdir(parents=True)
@@ -202,6 +203,7 @@ def test_one_clear_message(arm26_motion, case):
     assert want[case] in errs[0]
 
 
+@pytest.mark.filterwarnings("ignore::musculax.io.OsimWarning")
 def test_unreadable_mesh_is_one_warning_and_the_video_is_made(tmp_path):
     d = tmp_path / "pendulum"
     (d / "Geometry").mkdir(parents=True)
