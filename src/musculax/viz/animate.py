@@ -284,6 +284,11 @@ def render_scene(scene, camera="front", size=(640, 480), scale=None, mass_points
         visible = np.array([m in muscles for m in model.muscle_names])
     w, h = (int(v) for v in size)
     view = fit_view(scene.bounds(), camera, (w, h), half_height=None if scale is None else scale / 2)
+    if annotate and scale is None and centre is None:
+        # keep the top 14 % free for the title and the colour bar: same bottom edge, taller window
+        H = view.half_height / 0.86
+        view.centre = view.centre + np.array([0.0, H - view.half_height])
+        view.half_height = H
     if centre is not None:
         view.centre = (np.asarray(centre, float) @ view.axes.T)[:2]
     name = title if title is not None else (os.path.basename(scene.osim_path) if scene.osim_path else "musculax")
