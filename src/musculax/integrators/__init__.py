@@ -81,6 +81,7 @@ def _rollout(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
     """The scan of ``n_steps`` steps from one initial state (unbatched)."""
     step_fn = STEPS[integrator]
 
+    @jax.checkpoint  # reverse mode stores only the state per step and recomputes the step (less memory traffic)
     def step(s, k):
         t = t0 + k * dt
         if tau_fn is not None:

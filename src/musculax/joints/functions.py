@@ -412,7 +412,7 @@ def _poly_values(breaks, anchors, coeffs, xf):
 
 def _onehot(slots, n_in):
     """Constant one-hot (…, n_in) of static input indices ``slots`` (numpy)."""
-    return np.eye(n_in)[np.asarray(slots, np.int64)] if n_in else np.zeros(np.shape(slots) + (0,))
+    return np.eye(n_in, dtype=np.float32)[np.asarray(slots, np.int64)] if n_in else np.zeros(np.shape(slots) + (0,), np.float32)
 
 
 def _products(v, dv, ddv):
