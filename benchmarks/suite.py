@@ -138,7 +138,7 @@ def part_fd(cfg):
     import jax.numpy as jnp
 
     import musculax as mx
-    from musculax.forward import forward
+    from musculax.pipeline import forward
 
     rows = []
     for name in cfg["models"]:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import musculax as mx
-from musculax.forward import forward
+from musculax.pipeline import forward
 from conftest import random_model, random_states, rel_err
 
 

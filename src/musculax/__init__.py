@@ -3,7 +3,7 @@
 Pipeline: ``kinematics`` → ``paths`` (path points, mass points) → ``dynamics``
 → ``integrators``. A :class:`Model` is a static pytree; every algorithm is a
 pure JAX function of ``(model, state…)``; one evaluation fills a :class:`Data`
-record stage by stage (:mod:`musculax.forward`: ``fwd_position`` → ``fwd_velocity``
+record stage by stage (:mod:`musculax.pipeline`: ``fwd_position`` → ``fwd_velocity``
 → ``fwd_actuation`` → ``fwd_acceleration``). Float64 is enabled on import.
 """
 
@@ -60,7 +60,7 @@ from .dynamics import (  # noqa: E402
 )
 from .dynamics.motion import inverse_dynamics_motion  # noqa: E402
 from .data import Data, make_data  # noqa: E402
-from .forward import forward, fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity  # noqa: E402
+from .pipeline import forward, fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity  # noqa: E402
 from .integrators import State, Trajectory, derivative, simulate  # noqa: E402
 from . import batch  # noqa: E402
 from .batch import simulate_batch  # noqa: E402

@@ -1,4 +1,4 @@
-"""The per-evaluation record: :class:`Data`, filled by the stages of :mod:`musculax.forward`.
+"""The per-evaluation record: :class:`Data`, filled by the stages of :mod:`musculax.pipeline`.
 
 Like MuJoCo MJX's ``Data``: the state and inputs, and every intermediate a stage computes,
 as one JAX pytree. The model is static (:class:`~musculax.model.Model`); everything that
@@ -24,22 +24,22 @@ class Data:
     Inputs: ``q`` (nq,) rad/m; ``qd`` (nq,) rad/s, m/s (``None`` for position-only use);
     ``tau`` (nq,) applied generalized forces (controls, external), N·m or N.
 
-    Position stage (:func:`~musculax.forward.fwd_position`): ``kin`` the kinematics record
+    Position stage (:func:`~musculax.pipeline.fwd_position`): ``kin`` the kinematics record
     (transforms, ``J_mq``); ``inertia`` a tuple of PointSets, one per inertial muscle group
     (:func:`musculax.dynamics.assembly.inertial_groups`: straight muscles' end points, path-point and
     wrapped muscles' mass points) with positions and Jacobians; ``M`` (nq, nq) the mass matrix
     with muscle mass (kg·m², kg); ``length`` (nm,) m and ``length_jac`` (nm, nq) ``J_Lq``, the
     musculotendon lengths (when asked for: the actuation stage needs them).
 
-    Velocity stage (:func:`~musculax.forward.fwd_velocity`): ``kin`` gains twists and
+    Velocity stage (:func:`~musculax.pipeline.fwd_velocity`): ``kin`` gains twists and
     ``J̇_mq q̇``, ``inertia`` the points' ``J̇ q̇``; ``lengthening`` (nm,) ``L̇ = J_Lq q̇`` m/s;
     ``bias`` (nq,) the right-hand side without applied forces: Coriolis, centrifugal,
     gravity (bodies and mass points), coordinate damping and stiffness.
 
-    Actuation stage (:func:`~musculax.forward.fwd_actuation`): ``actuation`` (nq,) the
+    Actuation stage (:func:`~musculax.pipeline.fwd_actuation`): ``actuation`` (nq,) the
     actuators' generalized forces (``−J_Lqᵀ T`` once muscles pull; zero today).
 
-    Acceleration stage (:func:`~musculax.forward.fwd_acceleration`): ``qdd`` (nq,).
+    Acceleration stage (:func:`~musculax.pipeline.fwd_acceleration`): ``qdd`` (nq,).
     """
 
     q: jax.Array

@@ -2,7 +2,7 @@
 
     (M_q + Σ m_k J_kqᵀ J_kq) q̈ = f_q − Σ m_k J_kqᵀ (J̇_kq q̇ − g) + τ
 
-Each function is a thin reader of the stages of :mod:`musculax.forward` (the assembly itself is
+Each function is a thin reader of the stages of :mod:`musculax.pipeline` (the assembly itself is
 in :mod:`.assembly`): the mass matrix runs the position stage only, the bias force position and
 velocity, forward dynamics all of them. Every public function is jitted (compiled once per model
 structure and input shape) and accepts leading batch dimensions on its state arguments.
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from .. import spatial
 from ..data import make_data
-from ..forward import fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity, forward
+from ..pipeline import fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity, forward
 from ..kinematics import _batch, kinematics_position
 from ..paths import path_lengths
 from . import assembly

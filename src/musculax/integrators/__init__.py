@@ -22,7 +22,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ..forward import forward
+from ..pipeline import forward
 
 
 @jax.tree_util.register_dataclass

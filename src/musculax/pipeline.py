@@ -1,7 +1,7 @@
 """The forward pipeline: position → velocity → actuation → acceleration (METHOD §3–§7).
 
 Each stage is a pure function ``(model, data) → data`` that fills its fields of
-:class:`~musculax.data.Data` (MuJoCo MJX's ``forward.py`` layout):
+:class:`~musculax.data.Data` (MuJoCo MJX's ``pipeline.py`` layout):
 
 * :func:`fwd_position`: kinematics (transforms, ``J_mq``), the inertial muscles' mass-point
   Jacobians, the mass matrix, and the musculotendon lengths and ``J_Lq`` when asked for;
