@@ -802,6 +802,7 @@ def _muscle(doc, f, gp, frames, coord_owner, applies):
                 params[c.tag] = float(c.text)
             except ValueError:
                 pass
+    _muscle_model_properties(doc, f, params, fixed)
     return OsimMuscle(
         name, f.tag, tuple(pts), tuple(wraps),
         doc.number(f, "max_isometric_force", required=True),
@@ -810,6 +811,58 @@ def _muscle(doc, f, gp, frames, coord_owner, applies):
         doc.number(f, "pennation_angle_at_optimal", 0.0),
         applies, params,
     )
+
+
+def _leaf_value(text):
+    """A non-numeric leaf property: ``true``/``false`` as bool, else the stripped string; empty → None."""
+    t = (text or "").strip()
+    if not t:
+        return None  # an empty optional property (OpenSim: unset, the model computes it)
+    if t.lower() in ("true", "false"):
+        return t.lower() == "true"
+    return t
+
+
+def _property_object(doc, el):
+    """A nested property of a muscle: a function spec, or a dict of its properties with ``"type"``."""
+    kids = list(el)
+    funcs = [c for c in kids if c.tag in _FUNCTION_TAGS]
+    if el.tag in _FUNCTION_TAGS or (len(kids) == 1 and funcs):
+        fel = el if el.tag in _FUNCTION_TAGS else funcs[0]
+        try:
+            return _function(doc, fel)
+        except ModelError as e:  # kept for the muscle model to report; loading is unchanged
+            return {"type": fel.tag, "error": str(e)}
+    if len(kids) == 1 and len(kids[0]) and el.get("name") is None:  # <property><ObjectType>…</ObjectType>
+        return _property_object(doc, kids[0])
+    out = {"type": el.tag}
+    for c in kids:
+        if len(c):
+            out[c.tag] = _property_object(doc, c)
+            continue
+        try:
+            out[c.tag] = float(c.text)
+        except (TypeError, ValueError):
+            v = _leaf_value(c.text)
+            if v is not None:
+                out[c.tag] = v
+    return out
+
+
+def _muscle_model_properties(doc, f, params, fixed):
+    """Add to ``params`` what the muscle models need beyond the numeric leaves: boolean and string
+    properties (``ignore_tendon_compliance``, ``tendon_compliance_dynamics_mode`` …) and nested
+    property objects (Millard's curves, RigidTendonMuscle's functions, an activation model), each a
+    dict of its properties with ``"type"`` (or a function spec). Empty (unset) properties are left out."""
+    for c in f:
+        if c.tag in fixed or c.tag in params or c.tag == "GeometryPath":
+            continue
+        if len(c) == 0:
+            v = _leaf_value(c.text)
+            if v is not None:
+                params[c.tag] = v
+        else:
+            params[c.tag] = _property_object(doc, c)
 
 
 # --------------------------------------------------------------- loading
