@@ -276,6 +276,10 @@ class MuscleSet:
     n_state: int = _static()
     state_muscles: tuple = _static()
     activation_state: tuple = _static()
+    #: OpenSim's ``default_activation`` per muscle (nm,) and default fibre state (ne,)
+    #: (``default_fiber_length`` m, or DeGroote's ``default_normalized_tendon_force``)
+    default_activation: tuple = _static()
+    default_fiber_state: tuple = _static()
 
     @property
     def n(self) -> int:
@@ -549,7 +553,7 @@ def muscle_set(muscles: Sequence) -> MuscleSet:
     Raises :class:`~musculax.ModelError` naming the muscle for an unsupported class or an invalid
     property, as OpenSim would refuse it.
     """
-    rows, names, kinds, act = [], [], [], []
+    rows, names, kinds, act, dact, dstate = [], [], [], [], [], []
     for i, m in enumerate(muscles):
         cls = muscle_class(m)
         if cls not in _BUILDERS:
@@ -558,6 +562,13 @@ def muscle_set(muscles: Sequence) -> MuscleSet:
         kind, build = _BUILDERS[cls]
         r, variant, act_state = build(m)
         rows.append((kind, variant, r))
+        Pm = _Props(m, cls)
+        dact.append(Pm.num("default_activation") if "default_activation" in Pm.d else 0.0)
+        if kind == "degroote":
+            dstate.append(Pm.num("default_normalized_tendon_force"))
+        else:
+            dstate.append(_num(Pm.p.get("default_fiber_length", r["optimal_fiber_length"]), Pm.where,
+                               "default_fiber_length"))
         names.append(m.name)
         kinds.append(cls)
         act.append(act_state)
@@ -582,4 +593,5 @@ def muscle_set(muscles: Sequence) -> MuscleSet:
         sidx = [state_of[i] for i in idx] if has_fiber_state(kind, variant) else []
         groups.append(Group(cls(**fields), jnp.asarray(np.array(idx, np.int32)), jnp.asarray(np.array(sidx, np.int32)),
                             kind, variant, tuple(names[i] for i in idx), tuple(act[i] for i in idx)))
-    return MuscleSet(tuple(groups), tuple(names), tuple(kinds), len(state_muscles), tuple(state_muscles), tuple(act))
+    return MuscleSet(tuple(groups), tuple(names), tuple(kinds), len(state_muscles), tuple(state_muscles), tuple(act),
+                     tuple(dact), tuple(dstate[i] for i in state_muscles))
