@@ -862,7 +862,10 @@ def _muscle_model_properties(doc, f, params, fixed):
             if v is not None:
                 params[c.tag] = v
         else:
-            params[c.tag] = _property_object(doc, c)
+            # a function-valued property is written <SimmSpline name="active_force_length_curve"> by
+            # OpenSim 4 (or wrapped, <active_force_length_curve><SimmSpline>, by older versions)
+            key = c.get("name") if c.tag in _FUNCTION_TAGS and c.get("name") else c.tag
+            params[key] = _property_object(doc, c)
 
 
 # --------------------------------------------------------------- loading
