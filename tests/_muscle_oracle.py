@@ -69,3 +69,51 @@ def tile(params, k):
 def rel_err(ours, ref, floor):
     ours, ref = np.asarray(ours, float), np.asarray(ref, float)
     return np.abs(ours - ref) / np.maximum(np.abs(ref), floor)
+
+
+# ---------------------------------------------------------------- test models (written to tmp_path)
+def undamped_tug(tmp_path):
+    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
+    for i in range(model.getMuscles().getSize()):
+        osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(i)).set_fiber_damping(0.0)
+    path = tmp_path / "tug_undamped.osim"
+    model.printToXML(str(path))
+    return path
+
+
+def degroote_tug(tmp_path, mode):
+    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
+    osim.DeGrooteFregly2016Muscle.replaceMuscles(model)
+    for k in range(model.getMuscles().getSize()):
+        m = osim.DeGrooteFregly2016Muscle.safeDownCast(model.getMuscles().get(k))
+        m.set_fiber_damping(0.05 * (k + 1))
+        m.set_active_force_width_scale(1.0 + 0.3 * k)
+        m.set_passive_fiber_strain_at_one_norm_force(0.5 + 0.1 * k)
+        m.set_tendon_strain_at_one_norm_force(0.04 + 0.01 * k)
+        m.set_pennation_angle_at_optimal(0.1 + 0.2 * k)
+        m.set_tendon_compliance_dynamics_mode("explicit" if mode == "rigid" else mode)
+        m.set_ignore_tendon_compliance(mode == "rigid")
+    path = tmp_path / f"tug_degroote_{mode}.osim"
+    model.printToXML(str(path))
+    return path
+
+
+def rigid_tendon_tug(tmp_path, custom):
+    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
+    fs = model.updForceSet()
+    for name, penn in (("RightMuscle", 0.0), ("LeftMuscle", 0.3)):
+        old = osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(name))
+        r = osim.RigidTendonMuscle(name + "_rt", old.getMaxIsometricForce(), old.getOptimalFiberLength(),
+                                   old.getTendonSlackLength(), penn)
+        r.set_path(old.get_path())
+        if custom and penn:
+            sp = osim.SimmSpline()
+            for xv, yv in ((0.3, 0.0), (0.7, 0.5), (1.0, 1.0), (1.4, 0.6), (1.8, 0.0)):
+                sp.addPoint(xv, yv)
+            r.set_active_force_length_curve(sp)
+        fs.remove(fs.getIndex(name))
+        model.addForce(r)
+    model.finalizeConnections()
+    path = tmp_path / "tug_rigid_tendon.osim"
+    model.printToXML(str(path))
+    return path

@@ -25,7 +25,8 @@ from musculax import muscles as M
 from musculax.io.osim import parse_osim
 from musculax.muscles import activation, bezier, curves, degroote
 
-from _muscle_oracle import MODELS, muscles, outputs, path_kinematics, rel_err, set_random_pose
+from _muscle_oracle import (MODELS, degroote_tug as _degroote_tug, muscles, outputs, path_kinematics, rel_err,
+                            rigid_tendon_tug as _rigid_tendon_tug, set_random_pose, undamped_tug as _undamped_tug)
 
 FIELDS = ("tendon_force", "fiber_length", "pennation_angle", "fiber_velocity", "tendon_length",
           "active_force_length", "passive_force_length", "force_velocity", "fiber_force")
@@ -88,11 +89,14 @@ def test_millard_tendon_force_length(props):
     assert ev < 1e-9 and ed < 1e-9, (ev, ed)
 
 
-def test_bezier_u_solve_converges_everywhere():
-    c = curves.active_force_length(0.4441, 0.73, 1.8123, 0.8616, 0.1)
-    xs = jnp.linspace(0.4441, 1.8123, 4001)
-    r = jax.jit(jax.vmap(lambda x: bezier.u_residual_max(c, x)))(xs)
-    assert float(r.max()) < 1e-14
+@pytest.mark.parametrize("kind", ["fal", "fv", "fvinv", "fpe", "fse"])
+def test_bezier_u_solve_converges_everywhere(kind):
+    c = {"fal": lambda: curves.active_force_length(*FAL[1]), "fv": lambda: curves.force_velocity(*FV[2]),
+         "fvinv": lambda: curves.force_velocity_inverse(*FV[1]), "fpe": lambda: curves.fiber_force_length(*FPE[2]),
+         "fse": lambda: curves.tendon_force_length(*FSE[0])}[kind]()
+    xs = jnp.linspace(float(c.x0), float(c.x1), 20001)
+    r = jax.jit(jax.vmap(bezier.u_residual_max, in_axes=(None, 0)))(c, xs)
+    assert float(r.max()) < 1e-14 * max(1.0, float(jnp.abs(c.x1)))
 
 
 # ------------------------------------------------------------ forward models
@@ -188,15 +192,6 @@ def test_millard_damped_forward_matches_opensim():
                                 "fiber_state_dot": 1e-6, "fiber_force": 1e-6})
 
 
-def _undamped_tug(tmp_path):
-    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
-    for i in range(model.getMuscles().getSize()):
-        osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(i)).set_fiber_damping(0.0)
-    path = tmp_path / "tug_undamped.osim"
-    model.printToXML(str(path))
-    return path
-
-
 def test_millard_undamped_forward_matches_opensim(tmp_path):
     rng = np.random.default_rng(13)
     mset, rows = _forward_case(_undamped_tug(tmp_path), rng, 40, 1.0, _set_fiber_length)
@@ -234,23 +229,6 @@ def test_millard_rigid_forward_matches_opensim():
 
 
 # ------------------------------------------------------------ DeGroote
-def _degroote_tug(tmp_path, mode):
-    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
-    osim.DeGrooteFregly2016Muscle.replaceMuscles(model)
-    for k in range(model.getMuscles().getSize()):
-        m = osim.DeGrooteFregly2016Muscle.safeDownCast(model.getMuscles().get(k))
-        m.set_fiber_damping(0.05 * (k + 1))
-        m.set_active_force_width_scale(1.0 + 0.3 * k)
-        m.set_passive_fiber_strain_at_one_norm_force(0.5 + 0.1 * k)
-        m.set_tendon_strain_at_one_norm_force(0.04 + 0.01 * k)
-        m.set_pennation_angle_at_optimal(0.1 + 0.2 * k)
-        m.set_tendon_compliance_dynamics_mode("explicit" if mode == "rigid" else mode)
-        m.set_ignore_tendon_compliance(mode == "rigid")
-    path = tmp_path / f"tug_degroote_{mode}.osim"
-    model.printToXML(str(path))
-    return path
-
-
 def test_degroote_curves_match_opensim():
     d = osim.DeGrooteFregly2016Muscle()
     d.set_active_force_width_scale(1.4)
@@ -320,27 +298,6 @@ def test_degroote_forward_matches_opensim(tmp_path, mode):
 
 
 # ------------------------------------------------------------ RigidTendonMuscle
-def _rigid_tendon_tug(tmp_path, custom):
-    model = osim.Model(str(MODELS / "Tug_of_War_Millard.osim"))
-    fs = model.updForceSet()
-    for name, penn in (("RightMuscle", 0.0), ("LeftMuscle", 0.3)):
-        old = osim.Millard2012EquilibriumMuscle.safeDownCast(model.getMuscles().get(name))
-        r = osim.RigidTendonMuscle(name + "_rt", old.getMaxIsometricForce(), old.getOptimalFiberLength(),
-                                   old.getTendonSlackLength(), penn)
-        r.set_path(old.get_path())
-        if custom and penn:
-            sp = osim.SimmSpline()
-            for xv, yv in ((0.3, 0.0), (0.7, 0.5), (1.0, 1.0), (1.4, 0.6), (1.8, 0.0)):
-                sp.addPoint(xv, yv)
-            r.set_active_force_length_curve(sp)
-        fs.remove(fs.getIndex(name))
-        model.addForce(r)
-    model.finalizeConnections()
-    path = tmp_path / "tug_rigid_tendon.osim"
-    model.printToXML(str(path))
-    return path
-
-
 @pytest.mark.parametrize("custom", [False, True])
 def test_rigid_tendon_muscle_matches_opensim(tmp_path, custom):
     path = _rigid_tendon_tug(tmp_path, custom)

@@ -12,10 +12,10 @@ towards C. Outside its domain a curve continues linearly with its end slope.
 
 To evaluate ``y(x)`` OpenSim solves ``x(u) = x`` for the Bézier parameter
 ``u`` of the segment holding ``x`` (Newton from a spline guess, to 1e-14);
-here the same root is found by a safeguarded Newton iteration inside a
-bracket from 8 samples of ``x(u)`` (:mod:`.solve`), with the exact
-derivative ``du/dx = 1/x'(u)`` (and with respect to the control points) by
-the implicit function theorem, so ``y`` is differentiable to all orders.
+here the same root is found by Newton's method clamped to a bracket from 9
+samples of ``x(u)`` (:func:`solve_u`), with the exact derivative
+``du/dx = 1/x'(u)`` (and with respect to the control points) by the implicit
+function theorem, so ``y`` is differentiable to all orders.
 
 A :class:`Curve` holds one curve's control points (S segments, each six x
 and six y) and its end data; every field may carry leading batch axes (one
@@ -29,11 +29,10 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from .solve import root
 
 _ROOT_EPS = 1.4901161193847656e-08  # sqrt(double eps): OpenSim's parallel-lines test
 _NSAMPLE = 8  # samples of x(u) per segment for the initial bracket
-_U_ITERS = 8  # safeguarded Newton iterations for u (quadratic from a 1/8 bracket)
+_U_ITERS = 6  # clamped Newton steps for u (quadratic from a guess inside a 1/8 bracket)
 
 
 @jax.tree_util.register_dataclass
@@ -113,21 +112,50 @@ def bezier(u, pts):
     return jnp.sum(_BINOM * _powers(u) * _powers(1.0 - u)[::-1] * pts)
 
 
-def _u_residual(u, args):
-    pts, x = args
-    return bezier(u, pts) - x
+_B4 = jnp.array([1.0, 4.0, 6.0, 4.0, 1.0])
 
 
+def _powers4(t):
+    p = [jnp.ones_like(t)]
+    for _ in range(4):
+        p.append(p[-1] * t)
+    return jnp.stack(p)
+
+
+def bezier_du(u, pts):
+    """``d/du`` of :func:`bezier`."""
+    return 5.0 * jnp.sum(_B4 * _powers4(u) * _powers4(1.0 - u)[::-1] * (pts[1:] - pts[:-1]))
+
+
+@jax.custom_jvp
 def solve_u(x, pts):
-    """The Bézier parameter ``u`` in [0, 1] with ``x(u) = x`` for one segment's x control points ``pts`` (6,)."""
+    """The Bézier parameter ``u`` in [0, 1] with ``x(u) = x`` for one segment's x control points
+    ``pts`` (6,); ``x`` inside ``[pts[0], pts[5]]``.
+
+    ``x(u)`` increases strictly on a segment (its end slopes ``5 c (x_C − x_end)`` are positive), so
+    sampling it at 9 points brackets the root in an interval of width 1/8; Newton's method started
+    from the linear interpolation and clamped to that bracket converges quadratically (the guess
+    is within ~1e-2 of the root): six steps reach rounding everywhere (tests check 1e-14).
+    Derivative: ``du = (dx − x(u; dpts)) / x'(u)`` (implicit function theorem).
+    """
     us = jnp.linspace(0.0, 1.0, _NSAMPLE + 1)
-    xs = jax.vmap(lambda u: bezier(u, jax.lax.stop_gradient(pts)))(us)
-    xv = jax.lax.stop_gradient(x)
-    j = jnp.clip(jnp.sum(xv >= xs[1:-1]), 0, _NSAMPLE - 1)
-    xa, xb = xs[j], xs[j + 1]
-    t = jnp.clip((xv - xa) / jnp.where(xb > xa, xb - xa, 1.0), 0.0, 1.0)
-    guess = us[j] + t * (us[j + 1] - us[j])
-    return root(_u_residual, us[j], us[j + 1], (pts, x), x0=guess, iters=_U_ITERS)
+    xs = jax.vmap(lambda u: bezier(u, pts))(us)
+    j = jnp.clip(jnp.sum(x >= xs[1:-1]), 0, _NSAMPLE - 1)
+    xa, xb, lo, hi = xs[j], xs[j + 1], us[j], us[j + 1]
+    t = jnp.clip((x - xa) / jnp.where(xb > xa, xb - xa, 1.0), 0.0, 1.0)
+    u = lo + t * (hi - lo)
+    for _ in range(_U_ITERS):
+        d = bezier_du(u, pts)
+        u = jnp.clip(u - (bezier(u, pts) - x) / jnp.where(d > 0, d, 1.0), lo, hi)
+    return u
+
+
+@solve_u.defjvp
+def _solve_u_jvp(primals, tangents):
+    x, pts = primals
+    dx, dpts = tangents
+    u = solve_u(x, pts)
+    return u, (dx - bezier(u, dpts)) / bezier_du(u, pts)
 
 
 def _clamp(x, lo, hi):

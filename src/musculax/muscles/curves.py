@@ -124,3 +124,20 @@ def tendon_force_length(strain_at_one, stiffness_one, force_at_toe_end, curvines
         corner(x_ctrl, y_ctrl, dydx_toe_mid, x_toe, y_toe, stiffness_one + z, c),
     ]
     return chain(parts, 1.0, x_toe, 0.0, y_toe, 0.0, stiffness_one)
+
+
+def millard_curve_set(p):
+    """``(fal, fv, fv_inverse, fpe, fse)`` of one Millard muscle from its record's curve properties
+    (:class:`~.params.MillardParams`, scalar fields). OpenSim builds the inverse force–velocity curve
+    with half the near-vmax slopes at vmax (finite end slopes)."""
+    fal = active_force_length(p.fal_min_norm_active_fiber_length, p.fal_transition_norm_fiber_length,
+                              p.fal_max_norm_active_fiber_length, p.fal_shallow_ascending_slope, p.fal_minimum_value)
+    near_c, iso, near_e = p.fv_concentric_slope_near_vmax, p.fv_isometric_slope, p.fv_eccentric_slope_near_vmax
+    fmax, cc, ce = p.fv_max_eccentric_velocity_force_multiplier, p.fv_concentric_curviness, p.fv_eccentric_curviness
+    fv = force_velocity(p.fv_concentric_slope_at_vmax, near_c, iso, p.fv_eccentric_slope_at_vmax, near_e, fmax, cc, ce)
+    fvi = force_velocity_inverse(0.5 * near_c, near_c, iso, 0.5 * near_e, near_e, fmax, cc, ce)
+    fpe = fiber_force_length(p.fpe_strain_at_zero_force, p.fpe_strain_at_one_norm_force, p.fpe_stiffness_at_low_force,
+                             p.fpe_stiffness_at_one_norm_force, p.fpe_curviness)
+    fse = tendon_force_length(p.fse_strain_at_one_norm_force, p.fse_stiffness_at_one_norm_force,
+                              p.fse_norm_force_at_toe_end, p.fse_curviness)
+    return fal, fv, fvi, fpe, fse

@@ -2,9 +2,10 @@
 OpenSim 4.6 implements it.
 
 Curves: the quintic Bézier family of :mod:`.curves` (active and passive
-force–length, force–velocity and its inverse, tendon force–length), rebuilt
-from the group's properties on every call (a few dozen flops) so that the
-forces are differentiable in the curve properties as well.
+force–length, force–velocity and its inverse, tendon force–length), built
+from the group's properties when the group is built and kept in the record
+(``p.curves``); :func:`~.params.with_curves` rebuilds them differentiably,
+for derivatives with respect to the curve properties.
 
 Formulations (the group's static variant):
 
@@ -28,10 +29,9 @@ shortening is held (velocity 0, fibre force 0), as in OpenSim.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
-from . import bezier, curves, pennation
+from . import bezier, pennation
 from .activation import clamp_activation
 from .output import MuscleOutput
 from .params import SIGNIFICANT_REAL, MillardParams
@@ -39,24 +39,9 @@ from .solve import has_sign_change, root
 
 
 def curve_set(p: MillardParams):
-    """``(fal, fv, fv_inverse, fpe, fse)`` :class:`~.bezier.Curve` s of one muscle."""
-    fal = curves.active_force_length(p.fal_min_norm_active_fiber_length, p.fal_transition_norm_fiber_length,
-                                     p.fal_max_norm_active_fiber_length, p.fal_shallow_ascending_slope,
-                                     p.fal_minimum_value)
-    fv_args = (p.fv_concentric_slope_near_vmax, p.fv_isometric_slope)
-    fv = curves.force_velocity(p.fv_concentric_slope_at_vmax, *fv_args, p.fv_eccentric_slope_at_vmax,
-                               p.fv_eccentric_slope_near_vmax, p.fv_max_eccentric_velocity_force_multiplier,
-                               p.fv_concentric_curviness, p.fv_eccentric_curviness)
-    # OpenSim builds the inverse with half the near-vmax slopes at vmax (finite end slopes)
-    fvi = curves.force_velocity_inverse(0.5 * p.fv_concentric_slope_near_vmax, *fv_args,
-                                        0.5 * p.fv_eccentric_slope_near_vmax, p.fv_eccentric_slope_near_vmax,
-                                        p.fv_max_eccentric_velocity_force_multiplier, p.fv_concentric_curviness,
-                                        p.fv_eccentric_curviness)
-    fpe = curves.fiber_force_length(p.fpe_strain_at_zero_force, p.fpe_strain_at_one_norm_force,
-                                    p.fpe_stiffness_at_low_force, p.fpe_stiffness_at_one_norm_force, p.fpe_curviness)
-    fse = curves.tendon_force_length(p.fse_strain_at_one_norm_force, p.fse_stiffness_at_one_norm_force,
-                                     p.fse_norm_force_at_toe_end, p.fse_curviness)
-    return fal, fv, fvi, fpe, fse
+    """``(fal, fv, fv_inverse, fpe, fse)`` :class:`~.bezier.Curve` s of one muscle (built with its
+    group, :func:`~.params.with_curves`)."""
+    return p.curves
 
 
 def _angle(p, lce):
@@ -69,19 +54,21 @@ def _damped_residual(v, args):
     return a * fal * bezier.value(fv_curve, v) + fpe + beta * v - rhs
 
 
-def damped_velocity(p: MillardParams, fv_curve, fvi_curve, a, fal, fpe, fse, cos):
+def damped_velocity(p: MillardParams, fv_curve, a, fal, fpe, fse, cos):
     """The damped model's normalized fibre velocity: the root of
-    ``a f_L f_V(ṽ) + f_P + β ṽ = f_T / cos φ`` (``calcDampedNormFiberVelocity``)."""
+    ``a f_L f_V(ṽ) + f_P + β ṽ = f_T / cos φ`` (``calcDampedNormFiberVelocity``, which Newton-iterates
+    to 1e-10 F_max from the inverse curve's guess; here bracketed, to rounding)."""
     beta = p.fiber_damping
     rhs = fse / cos
     # f_V lies in [0, f_max] (the damped model's slopes at vmax are 0), which brackets ṽ
     fmax = p.fv_max_eccentric_velocity_force_multiplier
     lo = (rhs - fpe - a * fal * fmax) / beta - 1e-6
     hi = (rhs - fpe) / beta + 1e-6
-    guess = bezier.value(fvi_curve, (fse / jnp.maximum(cos, 0.01) - fpe)
-                         / (jnp.maximum(a, 0.01) * jnp.maximum(fal, 0.01)))
-    guess = jnp.clip(guess, -1.0, 1.0)
-    return root(_damped_residual, lo, hi, (fv_curve, a, fal, fpe, beta, rhs), x0=guess, iters=40)
+    # first guess from the isometric slope (cheaper than OpenSim's inverse-curve guess; the root is
+    # the same): f_V ≈ 1 + s_iso ṽ, so (a f_L s_iso + β) ṽ ≈ f_T/cos φ − f_P − a f_L
+    guess = (rhs - fpe - a * fal) / (a * fal * p.fv_isometric_slope + beta)
+    return root(_damped_residual, lo, hi, (fv_curve, a, fal, fpe, beta, rhs), x0=jnp.clip(guess, -1.0, 1.0),
+                iters=40)
 
 
 def compute(p: MillardParams, a, lce_state, L, Ldot, *, variant="elastic_damped") -> MuscleOutput:
@@ -116,7 +103,7 @@ def compute(p: MillardParams, a, lce_state, L, Ldot, *, variant="elastic_damped"
         vN = bezier.value(fvi_c, fv)
     else:
         fse = bezier.value(fse_c, tl / tsl)
-        vN = damped_velocity(p, fv_c, fvi_c, a, fal, fpe, fse, cos)
+        vN = damped_velocity(p, fv_c, a, fal, fpe, fse, cos)
         fv = bezier.value(fv_c, vN)
     held = (lce <= p.minimum_fiber_length) & (vN <= 0.0)  # isFiberStateClamped
     vN = jnp.where(held, 0.0, vN)

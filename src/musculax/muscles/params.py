@@ -203,6 +203,17 @@ class MillardParams:
     fiber_width: jax.Array
     pennation_minimum_fiber_length: jax.Array
     minimum_fiber_length: jax.Array
+    #: the five Bézier curves ``(fal, fv, fv_inverse, fpe, fse)`` built from the properties above
+    #: when the group is built (:func:`with_curves` rebuilds them, differentiably, after a change)
+    curves: tuple = None
+
+
+def with_curves(p: MillardParams) -> MillardParams:
+    """``p`` (fields (n,)) with its Bézier curves rebuilt from its properties. Differentiable: wrap
+    a change of the curve properties in it to differentiate with respect to them."""
+    from .curves import millard_curve_set
+
+    return dataclasses.replace(p, curves=jax.vmap(millard_curve_set)(p))
 
 
 @_pytree
@@ -586,12 +597,17 @@ def muscle_set(muscles: Sequence) -> MuscleSet:
         cls = _RECORDS[kind]
         fields = {}
         for f in dataclasses.fields(cls):
+            if f.name == "curves":
+                continue
             if f.name in _TABLES:
                 fields[f.name] = fn.build_table([r[f.name] for r in recs], 1)
             else:
                 fields[f.name] = jnp.asarray(np.array([r[f.name] for r in recs], float))
         sidx = [state_of[i] for i in idx] if has_fiber_state(kind, variant) else []
-        groups.append(Group(cls(**fields), jnp.asarray(np.array(idx, np.int32)), jnp.asarray(np.array(sidx, np.int32)),
+        rec = cls(**fields)
+        if kind == "millard":
+            rec = with_curves(rec)
+        groups.append(Group(rec, jnp.asarray(np.array(idx, np.int32)), jnp.asarray(np.array(sidx, np.int32)),
                             kind, variant, tuple(names[i] for i in idx), tuple(act[i] for i in idx)))
     return MuscleSet(tuple(groups), tuple(names), tuple(kinds), len(state_muscles), tuple(state_muscles), tuple(act),
                      tuple(dact), tuple(dstate[i] for i in state_muscles))

@@ -208,7 +208,7 @@ def equilibrium(p: ThelenParams, a, L, Ldot):
     slack lengths), so it converges wherever the residual changes sign.
     """
     a = clamp_activation(a, p.minimum_activation)
-    lo = jnp.maximum(p.minimum_fiber_length, 1e-3 * p.optimal_fiber_length)
+    lo = jnp.maximum(p.minimum_fiber_length, 1e-9 * p.optimal_fiber_length)  # 0 for unpennated fibres
     along = L - p.tendon_slack_length
     hi = jnp.sqrt(p.fiber_width ** 2 + jnp.maximum(along, 0.0) ** 2)
     hi = jnp.maximum(hi, lo)
