@@ -25,11 +25,12 @@ slack length, ``T = F cos φ``. Activation is used as given (no clamping).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from .output import MuscleOutput
 from .params import DeGrooteParams
-from .solve import has_sign_change, root
+from .solve import root
 
 # OpenSim 4.6's constants (DeGrooteFregly2016Muscle.h)
 B1 = (0.8150671134243542, 0.433004984392647, 0.1)
@@ -140,5 +141,6 @@ def equilibrium(p: DeGrooteParams, a, L, Ldot):
     args = (p, a, L, Ldot)
     lo, hi = jnp.asarray(MIN_NORM_TENDON_FORCE), jnp.asarray(MAX_NORM_TENDON_FORCE)
     fT = root(_residual, lo, hi, args, iters=60)
-    ok = has_sign_change(_residual, lo, hi, args) & (jnp.abs(_residual(fT, args)) <= 1e-9) & jnp.isfinite(fT)
+    r_lo, r_hi, res = jax.vmap(lambda x: _residual(x, args))(jax.lax.stop_gradient(jnp.stack([lo, hi, fT])))
+    ok = (r_lo * r_hi <= 0) & (jnp.abs(res) <= 1e-9) & jnp.isfinite(fT)
     return fT, jnp.where(ok, 0, 2)

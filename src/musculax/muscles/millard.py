@@ -29,13 +29,14 @@ shortening is held (velocity 0, fibre force 0), as in OpenSim.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from . import bezier, pennation
 from .activation import clamp_activation
 from .output import MuscleOutput
 from .params import SIGNIFICANT_REAL, MillardParams
-from .solve import has_sign_change, root
+from .solve import root
 
 
 def curve_set(p: MillardParams):
@@ -146,7 +147,11 @@ def equilibrium(p: MillardParams, a, L, Ldot=0.0):
                                 p.maximum_pennation_angle)
     args = (p, a, L, fal_c, fpe_c, fse_c)
     lce = root(_static_residual, lo, hi, args, x0=jnp.clip(jnp.maximum(x0, lo), lo, hi), iters=60)
-    at_bound = _static_residual(lo, args) >= 0
-    ok = has_sign_change(_static_residual, lo, hi, args) & (jnp.abs(_static_residual(lce, args)) <= 1e-9)
+    r_lo, r_hi, res = jax.vmap(lambda x: _static_residual(x, args))(jax.lax.stop_gradient(jnp.stack([lo, hi, lce])))
+    # r(hi) ≥ 0 by construction (slack tendon, fibre force ≥ 0), up to rounding: a fibre too short
+    # for any force has r ≡ −f_T ≤ 0 up to the slack point, r(hi) = −1e-16, and its solution is hi
+    del r_hi
+    at_bound = r_lo >= 0
+    ok = jnp.abs(res) <= 1e-9
     lce = jnp.where(at_bound, lo, lce)
     return lce, jnp.where(at_bound, 1, jnp.where(ok & jnp.isfinite(lce), 0, 2))

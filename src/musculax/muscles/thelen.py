@@ -31,7 +31,7 @@ from . import pennation
 from .activation import clamp_activation
 from .output import MuscleOutput
 from .params import SIGNIFICANT_REAL, ThelenParams
-from .solve import has_sign_change, root
+from .solve import root
 
 _KTOE, _FTOE = 3.0, 0.33
 
@@ -50,6 +50,15 @@ def tendon_force_multiplier(p: ThelenParams, tlN):
     xt = jnp.minimum(x, etoe)  # keep the unused exponential branch finite
     toe = _FTOE / (jnp.exp(_KTOE) - 1.0) * (jnp.exp(_KTOE * xt / etoe) - 1.0)
     return jnp.where(x > etoe, klin * (x - etoe) + _FTOE, jnp.where(x > 0.0, toe, 0.0))
+
+
+def _tendon_slope(p: ThelenParams, tlN):
+    """``d f_T / d tlN`` (``calcDfseDtlN``)."""
+    x = tlN - 1.0
+    etoe, klin = _toe(p.FmaxTendonStrain)
+    xt = jnp.minimum(x, etoe)
+    toe = _FTOE / (jnp.exp(_KTOE) - 1.0) * (_KTOE / etoe) * jnp.exp(_KTOE * xt / etoe)
+    return jnp.where(x > etoe, klin, jnp.where(x > 0.0, toe, 0.0))
 
 
 def active_force_length_multiplier(p: ThelenParams, lceN):
@@ -157,21 +166,24 @@ def _stiffness_velocity(p: ThelenParams, a, lce, L, Ldot, fv):
     phi, cos, tl = _lengths(p, lce, L)
     fal = active_force_length_multiplier(p, lceN)
     fpe = passive_force_length_multiplier(p, lceN)
-    dfal = jax.grad(lambda x: active_force_length_multiplier(p, x))(lceN)
-    dfpe = jax.grad(lambda x: passive_force_length_multiplier(p, x))(lceN)
+    # the curves' slopes (OpenSim's calcDfalDlceN, calcDfpeDlceN, calcDfseDtlN), in closed form
+    dfal = -2.0 * (lceN - 1.0) / p.KshapeActive * fal
+    kpe = p.KshapePassive / p.FmaxMuscleStrain
+    dfpe = jnp.where(lceN > 1.0, kpe * (fpe + 1.0 / (jnp.exp(p.KshapePassive) - 1.0)), 0.0)
     Fm = (a * fal * fv + fpe) * fiso
     dFm = (a * fv * dfal + dfpe) * fiso / ofl
     h2 = p.fiber_width ** 2
     dcos = h2 / (lce ** 3 * jnp.sqrt(jnp.maximum(1.0 - h2 / lce ** 2, 1e-300)))
     KmAT = (dFm * cos + Fm * dcos) * cos
-    Kt = jax.grad(lambda x: tendon_force_multiplier(p, x))(tl / tsl) * fiso / tsl
+    Kt = _tendon_slope(p, tl / tsl) * fiso / tsl
     den = KmAT + Kt
     share = (jnp.abs(den) > SIGNIFICANT_REAL) & (tl > tsl)
     dtl = jnp.where(share, KmAT / jnp.where(share, den, 1.0), 1.0) * Ldot
     return (Ldot - dtl) * cos / (p.max_contraction_velocity * ofl)
 
 
-_INNER = 30  # fixed-point iterations of the velocity sharing (a contraction for speeds in range)
+_INNER = 30  # fixed-point iterations of the velocity sharing (a contraction at the speeds of movement;
+#              equilibrium() reports status 2 if it has not converged)
 
 
 def _fv_fixed_point(p, a, lce, L, Ldot):
@@ -205,7 +217,10 @@ def equilibrium(p: ThelenParams, a, L, Ldot):
 
     Bracketed: the residual is ≥ 0 where the tendon is slack (``ℓ cos φ = L − ℓ_s``) and the solve
     runs between the minimum fibre length and there, from OpenSim's first guess (tendon at 1.01
-    slack lengths), so it converges wherever the residual changes sign.
+    slack lengths), so it converges wherever the residual changes sign. A fibre shortening faster
+    than it can pull has no balance with a taut tendon: the solution is then the point where the
+    tendon goes slack (the residual jumps there, as OpenSim's velocity sharing switches off), which
+    OpenSim returns too; likewise a sign change across the residual's jump at ℓ = ℓ_opt.
     """
     a = clamp_activation(a, p.minimum_activation)
     lo = jnp.maximum(p.minimum_fiber_length, 1e-9 * p.optimal_fiber_length)  # 0 for unpennated fibres
@@ -215,11 +230,23 @@ def equilibrium(p: ThelenParams, a, L, Ldot):
     x0 = pennation.fiber_length(L - 1.01 * p.tendon_slack_length, p.fiber_width, p.minimum_fiber_length,
                                 p.maximum_pennation_angle)
     args = (p, a, L, Ldot)
-    r_lo = _residual(lo, args)
     lce = root(_residual, lo, hi, args, x0=jnp.clip(x0, lo, hi), iters=60)
-    res = _residual(lce, args)
+    d = 1e-9 * p.optimal_fiber_length
+    # the checks below need the residual at five points: one vectorised evaluation (one traced copy)
+    r_lo, r_hi, r_minus, res, r_plus = jax.vmap(lambda x: _residual(x, args))(
+        jax.lax.stop_gradient(jnp.stack([lo, hi, lce - d, lce, lce + d])))
     at_bound = r_lo >= 0
-    ok = has_sign_change(_residual, lo, hi, args) & (jnp.abs(res) <= 1e-9) & jnp.isfinite(lce)
+    fv_new, fv_old = _fv_fixed_point(p, a, lce, L, Ldot)
+    converged_velocity = jnp.abs(fv_new - fv_old) <= 1e-10 * (1.0 + jnp.abs(fv_new))
+    # OpenSim's velocity sharing makes the residual jump where the tendon goes slack (the sharing
+    # switches off: a fibre shortening faster than it can pull has no balance with a taut tendon)
+    # and at ℓ = ℓ_opt (the passive curve's kink enters the fibre stiffness). A sign change across
+    # such a jump is the equilibrium (OpenSim converges onto the slack point too); at the bracket
+    # end the residual may round to −1e-16 there (r(hi) ≥ 0 holds by construction only up to rounding).
+    del r_hi
+    jump = r_minus * r_plus <= 0
+    balanced = (jnp.abs(res) <= 1e-9) | jump
+    ok = balanced & jnp.isfinite(lce) & converged_velocity
     lce = jnp.where(at_bound, lo, lce)
     status = jnp.where(at_bound, 1, jnp.where(ok, 0, 2))
     return lce, status
