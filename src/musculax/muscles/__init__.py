@@ -1,29 +1,45 @@
 """Hill-type muscle force models matched to OpenSim 4.6 (METHOD §6, issue 11 §2).
 
 Pure JAX functions of ``(parameters, activation, fibre state, L, L̇)``, vectorised over
-muscles, differentiable by autodiff (iterative solves carry implicit derivatives).
+muscles (``vmap`` inside a group; a Python loop over the few groups only), differentiable by
+autodiff to all orders (the iterative solves carry implicit derivatives, :mod:`.solve`).
 
 Models (:data:`MODELS`, keyed by musculax kind; :data:`OPENSIM_CLASSES` maps OpenSim classes):
 
-=========================================  ============  ==========================  =======================
-OpenSim class                              kind          variants                    fibre state
-=========================================  ============  ==========================  =======================
-``Thelen2003Muscle``                       thelen        elastic                     fibre length (m)
-``Millard2012EquilibriumMuscle``           millard       elastic_damped,             fibre length (m)
-                                                         elastic_undamped, rigid     (none if rigid)
-``DeGrooteFregly2016Muscle``               degroote      explicit, implicit, rigid   normalized tendon force
-``RigidTendonMuscle``                      rigid_tendon  rigid                       none
-=========================================  ============  ==========================  =======================
+=================================  ============  ===========================  =============================
+OpenSim class                      kind          variants (static)            fibre state (ne entries)
+=================================  ============  ===========================  =============================
+``Thelen2003Muscle``               thelen        elastic                      fibre length (m)
+``Millard2012EquilibriumMuscle``   millard       elastic_damped,              fibre length (m);
+                                                 elastic_undamped, rigid      none for ``rigid``
+``DeGrooteFregly2016Muscle``       degroote      explicit, implicit, rigid    normalized tendon force;
+                                                                              none for ``rigid``
+``RigidTendonMuscle``              rigid_tendon  rigid                        none
+=================================  ============  ===========================  =============================
 
-Pipeline use::
+Modules: :mod:`.thelen`, :mod:`.millard` (+ :mod:`.curves`, :mod:`.bezier`), :mod:`.degroote`,
+:mod:`.rigid_tendon` (the force models and their equilibria), :mod:`.activation`,
+:mod:`.pennation`, :mod:`.params` (records, defaults, OpenSim's adjustments), :mod:`.solve`.
 
-    mset = muscles.muscle_set(model_muscles)            # once, host side (parameters, groups)
-    s0 = muscles.equilibrate(mset, a0, L0, Ldot0)       # initial fibre state (ne,), host side, raises
-    out, sdot = muscles.actuation(mset, a, s, L, Ldot, excitation=u)   # traced, every step
-    adot = muscles.activation_derivative(mset, a, u)    # traced
+Pipeline use (``nm`` muscles, ``ne = mset.n_state`` fibre states)::
 
-with ``a``, ``u``, ``L``, ``Ldot`` (nm,) and ``s``, ``sdot`` (ne,) (see :mod:`.params`);
-``out`` is a :class:`MuscleOutput` of (nm,) arrays (``out.tendon_force`` is ``T``, N).
+    mset = muscles.muscle_set(model_muscles)        # host, once: Muscle / OsimMuscle objects
+    s0 = muscles.equilibrate(mset, a0, L0, Ld0)     # host, checked: (ne,), raises ModelError
+    out, sdot = muscles.actuation(mset, a, s, L, Ld, excitation=u)   # traced: (nm,) / (ne,)
+    adot = muscles.activation_derivative(mset, a, u)                  # traced: (nm,)
+    tau = -J_Lq.T @ out.tendon_force
+
+``a``, ``u``, ``L`` (m), ``Ld`` (m/s) are (nm,); ``out`` is a :class:`MuscleOutput` of (nm,)
+arrays; ``mset`` is a pytree (jit it as an argument or close over it).
+
+Where OpenSim 4.6's behaviour is followed although it is not the documented one: the first-order
+activation clamps the activation only (no ``a_min`` rescaling) and uses ``τd / (0.5 + 1.5a)``;
+Millard's ``equilibrateMuscles`` solves the static balance (zero fibre velocity) whatever the
+path speed. Where it is not followed: DeGroote's activation time constants are per muscle
+(OpenSim keeps the first muscle's in function statics); Thelen's equilibrium is the exact fixed
+point of OpenSim's velocity assumption (OpenSim's Newton loop stops on a lagged velocity,
+``tests/test_muscles_equilibrium.py``); its fibre-velocity inverse is closed form (OpenSim:
+Newton to 1e-8 F_max).
 """
 
 from __future__ import annotations
@@ -40,6 +56,7 @@ from ..errors import ModelError
 from . import activation as activation_models
 from . import bezier, curves, degroote, millard, rigid_tendon, thelen
 from .output import MuscleOutput
+from . import params
 from .params import (
     DEFAULTS,
     DeGrooteParams,
@@ -50,6 +67,7 @@ from .params import (
     ThelenParams,
     muscle_set,
     supported_classes,
+    with_curves,
 )
 
 
@@ -265,5 +283,5 @@ __all__ = [
     "MuscleWarning", "OPENSIM_CLASSES", "RigidTendonParams", "ThelenParams", "activation_derivative",
     "activation_models", "actuation", "bezier", "check_inputs", "curves", "default_activation",
     "default_fiber_state", "degroote", "equilibrate", "equilibrium", "millard", "muscle_set", "rigid_tendon",
-    "supported_classes", "tendon_force", "thelen",
+    "params", "supported_classes", "tendon_force", "thelen", "with_curves",
 ]

@@ -69,17 +69,6 @@ def corner(x0, y0, dydx0, x1, y1, dydx1, c):
     return jnp.stack([x0, xa, xa, xb, xb, x1]), jnp.stack([y0, ya, ya, yb, yb, y1])
 
 
-def corner_is_c_shaped(x0, y0, dydx0, x1, y1, dydx1):
-    """OpenSim's check that the two tangent lines meet between the points (no S-shaped corner)."""
-    parallel = abs(dydx0 - dydx1) <= _ROOT_EPS
-    xc = 0.5 * (x0 + x1) if parallel else (y1 - y0 - x1 * dydx1 + x0 * dydx0) / (dydx0 - dydx1)
-    yc = (xc - x1) * dydx1 + y1
-    a = (xc - x0) ** 2 + (yc - y0) ** 2
-    b = (xc - x1) ** 2 + (yc - y1) ** 2
-    c = (x1 - x0) ** 2 + (y1 - y0) ** 2
-    return c > a and c > b
-
-
 def chain(corners, x0, x1, y0, y1, dydx0, dydx1):
     """A :class:`Curve` from a list of ``corner`` outputs."""
     cx = jnp.stack([c[0] for c in corners])

@@ -1,8 +1,9 @@
 """Bracketed scalar root finding with exact implicit derivatives.
 
-Every iterative solve in the muscle models (the Bézier parameter ``u`` for a
-given ``x``, the damped Millard fibre velocity, the equilibrium fibre state)
-goes through :func:`root`: a safeguarded Newton iteration (Newton's step
+The muscle models' bracketed solves (the damped Millard fibre velocity and
+every equilibrium fibre state; the Bézier parameter has its own lighter
+solve, :func:`~.bezier.solve_u`) go through :func:`root`: a safeguarded
+Newton iteration (Newton's step
 while it stays inside the current bracket and shrinks fast enough, a
 bisection step otherwise, Numerical Recipes' *rtsafe*) run for a fixed
 number of iterations so that it vectorises with ``vmap`` and compiles to one
