@@ -142,7 +142,7 @@ def _check_forward(mset, rows, tol):
     worst = {f: 0.0 for f in FIELDS + ("fiber_state_dot",)}
     for a, s, L, Ld, ref, ref_dot in rows:
         out, sdot = act(jnp.asarray(a), jnp.asarray(s), jnp.asarray(L), jnp.asarray(Ld))
-        fiso = np.array([m.max_isometric_force for m in _doc_params(mset)])
+        fiso = _max_isometric_force(mset)
         for f in FIELDS:
             ours = np.asarray(getattr(out, f))
             theirs = np.array([r[f] for r in ref])
@@ -159,14 +159,11 @@ def _check_forward(mset, rows, tol):
     return worst
 
 
-def _doc_params(mset):
-    class _R:  # per-muscle max isometric force from the groups
-        def __init__(self, f):
-            self.max_isometric_force = f
+def _max_isometric_force(mset):
     fiso = np.zeros(mset.n)
     for g in mset.groups:
         fiso[np.asarray(g.index)] = np.asarray(g.params.max_isometric_force)
-    return [_R(f) for f in fiso]
+    return fiso
 
 
 @pytest.mark.parametrize("name", ["arm26", "leg6dof9musc"])
@@ -366,3 +363,28 @@ def test_degroote_activation_matches_opensim(tmp_path):
         model.realizeAcceleration(state)
         ref = [m.getStateVariableDerivativeValue(state, "activation") for m in mus]
         assert rel_err(f(jnp.asarray(a), jnp.asarray(u)), ref, 1e-9).max() < 1e-12
+
+
+def test_degroote_equilibrium_residual_matches_opensim(tmp_path):
+    """OpenSim's ``calcEquilibriumResidual`` (implicit form, returned / F_max) over lengths that
+    include a path shorter than the tendon (cos φ < 0 in OpenSim's bookkeeping)."""
+    path = _degroote_tug(tmp_path, "implicit")
+    mset = M.muscle_set(parse_osim(str(path)).muscles)
+    g = mset.groups[0]
+    model = osim.Model(str(path))
+    model.initSystem()
+    mus = muscles(model, g.names)
+    rng = np.random.default_rng(18)
+    n = 200
+    k = rng.integers(0, 2, n)
+    p = jax.tree.map(lambda x: x[k], g.params)
+    a, fT = rng.uniform(0.05, 1, n), rng.uniform(0.0, 5.0, n)
+    L = np.asarray(p.tendon_slack_length) * rng.uniform(0.8, 1.1, n) + np.asarray(p.optimal_fiber_length) * rng.uniform(
+        0.0, 1.5, n)
+    Ld, r = rng.uniform(-0.5, 0.5, n), rng.uniform(-2, 2, n)
+    ours = jax.jit(jax.vmap(degroote.implicit_residual))(p, *(jnp.asarray(v) for v in (a, fT, L, Ld, r)))
+    ref = [mus[ki].calcEquilibriumResidual(*map(float, (Li, Ldi, ai, fi, ri)))
+           for ki, Li, Ldi, ai, fi, ri in zip(k, L, Ld, a, fT, r)]
+    fiso = np.asarray(p.max_isometric_force)
+    assert (L < np.asarray(p.tendon_slack_length) * 1.05).any()
+    assert rel_err(np.asarray(ours) / fiso, ref, 1e-3).max() < 1e-9

@@ -24,9 +24,13 @@ steepest). There the check is that our answer is the root nearest OpenSim's:
 ``|Δℓ| ≤ 1e-6 ℓ + |r(ℓ_OS)/r'(ℓ_OS)|`` and ``|ΔT| ≤ 1e-6 |T| + 2e-8 F_max +
 F_max |r(ℓ_OS)|``, r being the normalized balance residual under the velocity
 assumption (one Newton correction of OpenSim's answer; T changes by at most
-``F_max |r|`` since the tendon is the stiffer side of the series). Measured:
-arm26 fibre length 1e-9, T 3e-7 relative; leg6dof9musc 2e-8 / 2e-6 static;
-Millard 5e-12; DeGroote 3e-8.
+``F_max |r|`` since the tendon is the stiffer side of the series).
+
+Measured (max over the states; static / moving): arm26 fibre length 5e-10 /
+2e-9, T 6e-8 / 2e-7 relative (7e-9 / 3e-8 F_max); leg6dof9musc 5e-9 / 9e-7,
+T 2e-7 / 2e-4 relative (1e-8 / 5e-5 F_max, the lagged-velocity states);
+Millard (damped, undamped) 2e-9, T 1e-7 relative (8e-9 F_max); DeGroote f_T
+8e-7 relative on forces of 1e-4 F_max, T 7e-11 F_max.
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ def _oracle(path, rng, speed):
     state = model.initSystem()
     mus = muscles(model, g.names)
     rows = []
-    failures = 0
+    failures = []
     while len(rows) < N_STATES:
         set_random_pose(model, state, rng, speed if len(rows) % 3 else 0.0)
         a = rng.uniform(0.01, 1.0, len(mus))
@@ -66,8 +70,8 @@ def _oracle(path, rng, speed):
             m.setActivation(state, ai)
         try:
             model.equilibrateMuscles(state)
-        except RuntimeError:  # OpenSim finds no equilibrium (DeGroote); checked in test_bad_input
-            failures += 1
+        except RuntimeError:  # OpenSim finds no equilibrium, or its Newton loop fails: see below
+            failures.append((a, *path_kinematics(mus, state)))
             continue
         model.realizeDynamics(state)
         L, Ld = path_kinematics(mus, state)
@@ -81,6 +85,7 @@ def _oracle(path, rng, speed):
 
 
 def _ours(g, rows):
+    """Our equilibrium and outputs at the oracle's (a, L, L̇) of every row, in one call."""
     k = len(rows)
     p = tile(g.params, k)
     a, L, Ld = (jnp.asarray(np.concatenate([r[i] for r in rows])) for i in range(3))
@@ -139,7 +144,8 @@ def test_equilibrium_matches_opensim(tmp_path, name):
     lce_ref = np.concatenate([r[6] for r in rows])
     assert len(s_ref) >= N_STATES
     assert set(np.unique(status)) <= {0, 1}, "every state OpenSim equilibrated has a solution here"
-    floor = 1e-12 if g.kind == "degroote" else 1e-9
+    # DeGroote's state is OpenSim's bisection result, to 1e-10 absolute: relative to max(|f_T|, 1e-4)
+    floor = 1e-4 if g.kind == "degroote" else 1e-9
     Ld = np.concatenate([r[2] for r in rows])
     err_s = np.abs(s - s_ref) / np.maximum(np.abs(s_ref), floor)
     err_l = np.abs(np.asarray(out.fiber_length) - lce_ref) / lce_ref
@@ -157,8 +163,15 @@ def test_equilibrium_matches_opensim(tmp_path, name):
     assert np.all(err_l <= tol_l), err_l.max()
     assert err_phi[~moving].max() < 1e-6 and np.all(err_phi <= tol_l + 1e-12), err_phi.max()
     assert np.all(err_T <= tol_T), np.max(err_T / tol_T)
-    if g.kind == "degroote":
-        assert failures > 0  # the fast-shortening states with no equilibrium (OpenSim throws too)
+    if failures:  # the states OpenSim could not equilibrate
+        rows_f = [(a, L, Ld) for a, L, Ld in failures]
+        _, st_f, _, _ = _ours(g, rows_f)
+        st_f = np.asarray(st_f).reshape(len(rows_f), -1)
+        if g.kind == "degroote":  # no equilibrium (a fibre shortening faster than vmax): none here either
+            assert np.all((st_f == 2).any(axis=1))
+        else:  # the undamped model's bare Newton loop diverges (NaN fibre length); the bracket does not
+            assert np.all(st_f != 2)
+    assert (len(failures) > 0) == (name in ("tug_degroote", "tug_undamped"))
 
 
 def test_equilibrate_entry_point_matches_equilibrium():

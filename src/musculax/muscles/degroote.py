@@ -91,6 +91,12 @@ def compute(p: DeGrooteParams, a, fT, L, Ldot, *, variant="explicit", fT_dot=Non
     """One muscle (scalar fields; ``vmap`` over a group): activation ``a``, normalized tendon force
     state ``fT`` (ignored for ``variant="rigid"``), musculotendon length ``L`` (m), lengthening
     speed ``Ldot`` (m/s); ``fT_dot`` (1/s) is the implicit mode's derivative input."""
+    return _compute(p, a, fT, L, Ldot, variant, fT_dot)[0]
+
+
+def _compute(p, a, fT, L, Ldot, variant, fT_dot):
+    """:func:`compute` and ``cos φ`` as OpenSim uses it (``(L − ℓ_T)/ℓ``: negative when the tendon
+    is longer than the path, although the reported angle ``asin(w/ℓ)`` stays in [0, π/2])."""
     fiso, ofl, tsl = p.max_isometric_force, p.optimal_fiber_length, p.tendon_slack_length
     vscale = p.max_contraction_velocity * ofl
     tlN = jnp.ones_like(L) if variant == "rigid" else tendon_force_length_inverse(p, fT)
@@ -118,13 +124,13 @@ def compute(p: DeGrooteParams, a, fT, L, Ldot, *, variant="explicit", fT_dot=Non
         fv = force_velocity_multiplier(vN)
     fm = fiso * (a * fal * fv + fpe + p.fiber_damping * vN)
     T = fm * cos if variant == "rigid" else fiso * fT
-    return MuscleOutput(T, state_dot, lce, phi, v, tl, fal, fpe, fv, fm, a)
+    return MuscleOutput(T, state_dot, lce, phi, v, tl, fal, fpe, fv, fm, a), cos
 
 
 def implicit_residual(p: DeGrooteParams, a, fT, L, Ldot, fT_dot):
-    """OpenSim's ``calcEquilibriumResidual``: ``T − F cos φ`` (N) in implicit mode."""
-    out = compute(p, a, fT, L, Ldot, variant="implicit", fT_dot=fT_dot)
-    return out.tendon_force - out.fiber_force * jnp.cos(out.pennation_angle)
+    """``T − F cos φ`` (N) in implicit mode (OpenSim's ``calcEquilibriumResidual`` returns it / F_max)."""
+    out, cos = _compute(p, a, fT, L, Ldot, "implicit", fT_dot)
+    return out.tendon_force - out.fiber_force * cos
 
 
 def _residual(fT, args):
