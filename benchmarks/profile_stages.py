@@ -12,7 +12,10 @@ does not finish is reported as "> limit" instead of stopping the profile.
                                                   [--limit 900] [--batch 256]
 
 ``--legacy`` profiles the stage functions of the code before the Data pipeline (commit f8b14e9,
-run from a worktree of that commit with PYTHONPATH pointing at its src/).
+run from a worktree of that commit with PYTHONPATH pointing at its src/). Note the stages differ:
+the legacy "lengths" and "mass points" rows each include the kinematics; the current paths row is
+the lengths of every muscle (not part of forward dynamics until muscles pull), and its mass-point
+rows cover the inertial muscles only.
 """
 
 from __future__ import annotations
@@ -50,14 +53,24 @@ def _stages(legacy):
             ("solve q̈", lambda m, q, qd, t: mx.forward_dynamics(m, q, qd, t)),
         ]
     from musculax import pipeline as pl
+    from musculax.data import make_data
+    from musculax.kinematics import kinematics_position, kinematics_velocity
+    from musculax.paths import path_lengths
+
+    def kin(m, q, qd, t):
+        k = kinematics_velocity(m, kinematics_position(m, q), q, qd)
+        return k.R, k.p, k.jac, k.twist, k.bias
+
+    def vel(m, q, qd):
+        return pl.fwd_velocity(m, pl.fwd_position(m, make_data(m, q, qd)))
 
     return [
-        ("kinematics", lambda m, q, qd, t: pl.kinematics_stage(m, q, qd)),
-        ("paths: lengths, J_Lq (incl. wrapped)", lambda m, q, qd, t: pl.path_stage(m, q, qd)),
-        ("mass points x, J, J̇q̇", lambda m, q, qd, t: pl.mass_point_stage(m, q, qd)),
-        ("position stage (M)", lambda m, q, qd, t: pl.fwd_position(m, q).M),
-        ("velocity stage (f)", lambda m, q, qd, t: pl.fwd_velocity(m, pl.fwd_position(m, q), qd).bias),
-        ("solve q̈", lambda m, q, qd, t: mx.forward_dynamics(m, q, qd, t)),
+        ("kinematics (position and velocity)", kin),
+        ("paths: lengths, J_Lq (incl. wrapped)", lambda m, q, qd, t: path_lengths(m, kinematics_position(m, q))),
+        ("mass points x, J (position stage)", lambda m, q, qd, t: pl.fwd_position(m, make_data(m, q)).inertia),
+        ("position stage: M", lambda m, q, qd, t: pl.fwd_position(m, make_data(m, q)).M),
+        ("velocity stage: mass points J̇q̇, f", lambda m, q, qd, t: (vel(m, q, qd).inertia, vel(m, q, qd).bias)),
+        ("solve q̈ (forward_dynamics)", lambda m, q, qd, t: mx.forward_dynamics(m, q, qd, t)),
     ]
 
 

@@ -142,7 +142,7 @@ def part_fd(cfg):
 
     rows = []
     for name in cfg["models"]:
-        for mass in ("none", "physiological"):
+        for mass in cfg["masses"]:
             model = _load(name, mass)
             q, qd = _states(model, cfg["batch"])
             tau = np.zeros_like(q)
@@ -325,7 +325,7 @@ def part_grad(cfg):
 
     import musculax as mx
 
-    arm = mx.models.arm()
+    arm = mx.models.arm(inertial=cfg["grad_inertial"])
     n = cfg["grad_steps"]
     s0 = mx.State(jnp.array([0.6, 1.0]), jnp.zeros(2))
     tau = 0.3 * jnp.ones((n, 2))
@@ -344,7 +344,7 @@ def part_grad(cfg):
     cg = time.perf_counter() - t0
     tf = _median_time(lambda: _block(f(s0, tau)), cfg["repeats"])
     tg = _median_time(lambda: _block(g(s0, tau)), cfg["repeats"])
-    row = dict(model="example arm", steps=n, forward_ms=tf * 1e3, gradient_ms=tg * 1e3, ratio=tg / tf,
+    row = dict(model="example arm" + ("" if cfg["grad_inertial"] else " (massless)"), steps=n, forward_ms=tf * 1e3, gradient_ms=tg * 1e3, ratio=tg / tf,
                compile_forward_s=cf, compile_gradient_s=cg)
     print("grad", row, flush=True)
     return [row]
@@ -379,7 +379,9 @@ def part_float32(cfg):
     import musculax as mx
 
     rows = []
-    for label, model in (("example arm", mx.models.arm()), ("leg6dof9musc", _load("leg6dof9musc", "none"))):
+    models = {"example arm": lambda: mx.models.arm(), "leg6dof9musc": lambda: _load("leg6dof9musc", "none")}
+    for label in cfg["f32_models"]:
+        model = models[label]()
         B, n = cfg["f32_batch"], cfg["f32_steps"]
         q, _ = _states(model, B, seed=3)
         s0 = mx.State(jnp.asarray(q), jnp.zeros((B, model.nq)))
@@ -428,15 +430,17 @@ def part_compile(cfg):
 PARTS = {"fd": part_fd, "paths": part_paths, "rk4": part_rk4, "grad": part_grad, "throughput": part_throughput,
          "float32": part_float32, "compile": part_compile}
 
-FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), batch=1000, repeats=7, opensim_states=200,
+FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), masses=("none", "physiological"), batch=1000, repeats=7, opensim_states=200,
             path_models=("arm26", "Rajagopal2016"), path_batch=1000, moment_arm_states=5,
             rk4_models=("example_arm", "example_arm_massless", "leg6dof9musc:none", "leg6dof9musc:physiological",
                         "Rajagopal2016:none", "Rajagopal2016:physiological"), rk4_steps=500,
-            grad_steps=500, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256, f32_steps=1000,
+            grad_steps=500, grad_inertial=True, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256,
+            f32_steps=1000, f32_models=("example arm", "leg6dof9musc"),
             compile_models=("arm26", "Rajagopal2016"), compile_timeout=1800)
-SMOKE = dict(models=("leg6dof9musc",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
-             moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, tp_batches=(1, 4),
-             tp_steps=10, f32_batch=2, f32_steps=10, compile_models=(), compile_timeout=600)
+SMOKE = dict(models=("leg6dof9musc",), masses=("none",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
+             moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, grad_inertial=False,
+             tp_batches=(4,), tp_steps=10, f32_batch=2, f32_steps=10, f32_models=("leg6dof9musc",), compile_models=(),
+             compile_timeout=600)
 
 
 # ----------------------------------------------------------------- report
