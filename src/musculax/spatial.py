@@ -30,10 +30,11 @@ def axis_angle(axis, angle):
     return eye + s * k + (1.0 - c) * mm(k, k)
 
 
-#: contractions up to this length are unrolled into elementwise products and sums: XLA fuses those
-#: into one loop kernel per expression, where a (batched) dot of 3×3 or 6×6 blocks is one small kernel
-#: each, several times slower on CPU (docs/BENCHMARKS.md, issue 10)
-UNROLL = 8
+#: contractions up to this length are unrolled into elementwise products and sums (XLA fuses those into
+#: loop kernels). Off: on whole programs (the example arm's RK4 step and its gradient, Rajagopal2016's
+#: batched kinematics) it measured no faster than XLA's dots, and it grows the program by ~40 % (the
+#: arm's gradient compiled in 66 s against 42 s); isolated batched 3×3 products are 3× faster unrolled.
+UNROLL = 0
 
 
 def mm(a, b):
