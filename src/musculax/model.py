@@ -23,6 +23,9 @@ import numpy as np
 from . import joints as _joints
 from .errors import ModelError
 from .joints import functions as _fn
+from .paths import muscle_lengths_and_segments, path_activity_at
+from .wrapping.geometry import QUADRANTS
+from .wrapping.options import MAX_WRAPS, OUT_OF_RANGE_POLICIES, WRAP_KINDS, WRAP_METHODS, WRAP_MODES  # noqa: F401
 
 GROUND = "ground"
 
@@ -222,15 +225,6 @@ class Muscle:
     inertial: bool | None = None
 
 
-WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
-#: wraps per muscle (each adds two nodes to the path and one surface evaluation per segment and pass)
-MAX_WRAPS = 8
-WRAP_METHODS = ("geodesic", "opensim")
-#: how a Type III muscle's mass points are computed: the wrapping library itself ("exact", Jacobians
-#: by autodiff) or a learned network (METHOD §5.3, analytic J_base / J_ori / J_ins composition)
-WRAP_MODES = ("exact", "learned")
-#: what the learned mode does with inputs outside a network's training box (supplement §3)
-OUT_OF_RANGE_POLICIES = ("warn", "fallback", "ignore")
 
 
 # ----------------------------------------------------------------- the model
@@ -843,7 +837,6 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
                 raise ModelError(f"{wl}: unknown surface kind {ws.kind!r}; known: {', '.join(WRAP_KINDS)}")
             if ws.body not in bidx:
                 raise ModelError(f"{wl}: unknown body {ws.body!r}")
-            from .wrapping.geometry import QUADRANTS
             if ws.quadrant not in QUADRANTS or (ws.kind == "cylinder" and QUADRANTS[ws.quadrant][0] == 2):
                 raise ModelError(f"{wl}: invalid quadrant {ws.quadrant!r} for a {ws.kind}")
             if ws.kind == "ellipsoid":
@@ -992,8 +985,6 @@ def _check_paths(model: Model):
     """Refuse muscles whose path has zero length in the default pose (between its active points)."""
     if model.n_muscles == 0:
         return
-    from .paths import muscle_lengths_and_segments, path_activity_at
-
     # A wrapped segment is never shorter than its chord, so the points alone decide whether two
     # coincide: check the plain polylines and keep the (costly to compile) wrapping out of loading.
     plain = without_wraps(model)

@@ -42,6 +42,7 @@ from scipy.interpolate import make_interp_spline
 from scipy.signal import lfilter, lfiltic
 
 from ..errors import MotionError
+from . import inverse_dynamics
 
 #: SimTK::Eps, the tolerance of OpenSim's uniform-sampling test
 _EPS = np.finfo(float).eps
@@ -196,7 +197,6 @@ def check_motion(model, times, q, check_ranges=True, range_tol=1e-9):
 
 # ------------------------------------------------------------ solve
 def _id_frames(model, q, qd, qdd):
-    from . import inverse_dynamics
 
     return inverse_dynamics(model, q, qd, qdd)
 

@@ -86,7 +86,7 @@ from defusedxml.ElementTree import DefusedXMLParser
 from ..errors import ModelError
 from ..joints import TransformAxis
 from ..joints import functions as fn
-from ..model import (GROUND, MAX_WRAPS, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint,
+from ..model import (GROUND, MAX_WRAPS, euler_xyz, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint,
                      ModelBuilder, MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
 
 #: muscle density (kg/m³) and specific tension (Pa) of the "physiological" option
@@ -307,7 +307,6 @@ def _rot_to_xyz(R):
 
 
 def _euler(angles):
-    from ..model import euler_xyz
 
     return euler_xyz(angles)
 

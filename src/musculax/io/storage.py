@@ -26,7 +26,7 @@ import os
 import numpy as np
 
 from ..errors import MotionError
-from .files import write_atomic
+from ..atomic import write_atomic
 
 
 @dataclasses.dataclass

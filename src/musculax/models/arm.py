@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..paths.wrapped import set_wrap_mode
 from ..model import Body, Coordinate, Joint, ModelBuilder, Muscle, Frame, WrapSurface
 
 BODY_MASS = 75.0  # kg
@@ -212,6 +213,5 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
     b.info.append(("source", "de Leva 1996 segments (75 kg male); Holzbaur 2005 muscle forces"))
     model = b.build()
     if triceps and triceps_wrap and wrap_mode == "learned":
-        from ..paths.wrapped import set_wrap_mode  # noqa: PLC0415
         model = set_wrap_mode(model, "learned")
     return model

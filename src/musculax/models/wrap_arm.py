@@ -11,6 +11,7 @@ bodies differ; it wraps for elbow angles of roughly 1.2–2.3 rad. A straight
 
 from __future__ import annotations
 
+from ..paths.wrapped import set_wrap_mode
 from ..model import Body, Coordinate, Frame, Joint, ModelBuilder, Muscle, WrapSurface
 
 #: surface sizes (m) of the test bench
@@ -52,7 +53,6 @@ def wrap_arm(kind: str = "cylinder", mode: str = "exact", *, method: str = "geod
                         mass_points=4))
     model = b.build()
     if mode == "learned":
-        from ..paths.wrapped import set_wrap_mode  # noqa: PLC0415
 
         model = set_wrap_mode(model, "learned")
     return model

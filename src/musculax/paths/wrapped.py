@@ -42,6 +42,7 @@ from ..errors import ModelError
 from .points import PointSet, body_points
 from ..wrapping import network as _net
 from ..wrapping.geometry import midpoint_fractions
+from ..wrapping.options import OUT_OF_RANGE_POLICIES, WRAP_MODES
 from ..wrapping.muscle_path import _frame, wrapped_geometry
 
 
@@ -403,7 +404,6 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
     path points), one wrap, K mass points at the midpoint fractions with K the network's.
     Raises :class:`~musculax.ModelError` naming the muscle otherwise.
     """
-    from ..model import OUT_OF_RANGE_POLICIES, WRAP_MODES  # noqa: PLC0415
     if mode not in WRAP_MODES:
         raise ModelError(f"unknown wrap mode {mode!r}; known: {', '.join(WRAP_MODES)}")
     if out_of_range not in OUT_OF_RANGE_POLICIES:

@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 from ..errors import ModelError, MotionError
-from ..io.files import write_atomic
+from ..atomic import write_atomic
 from .geometry import body_parts, wrap_parts
 from .render import Renderer, fit_view
 from .results import MUSCLE_COLUMNS, Motion, as_motion

@@ -21,7 +21,7 @@ from importlib import resources
 
 import numpy as np
 
-from ..io.files import write_atomic
+from ..atomic import write_atomic
 
 #: cube-root scaling of the mass-point spheres: the heaviest point's radius as a fraction of the model's size
 POINT_RADIUS = 0.0045

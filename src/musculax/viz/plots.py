@@ -17,7 +17,7 @@ import re
 import numpy as np
 
 from ..errors import MotionError
-from ..io.files import write_atomic
+from ..atomic import write_atomic
 
 #: kind → (axis label, unit after conversion)
 KINDS = {

@@ -88,7 +88,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..io.files import write_atomic
+from ..atomic import write_atomic
 from .geometry import midpoint_fractions
 
 SURFACES = ("cylinder", "sphere", "ellipsoid")

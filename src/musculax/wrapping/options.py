@@ -1,0 +1,11 @@
+"""Options of wrapped (Type III) muscles, shared by the model builder and the path code (no imports)."""
+
+WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
+#: wraps per muscle (each adds two nodes to the path and one surface evaluation per pass)
+MAX_WRAPS = 8
+WRAP_METHODS = ("geodesic", "opensim")
+#: how a Type III muscle's mass points are computed: the wrapping library itself ("exact", Jacobians
+#: by autodiff) or a learned network (METHOD §5.3, analytic J_base / J_ori / J_ins composition)
+WRAP_MODES = ("exact", "learned")
+#: what the learned mode does with inputs outside a network's training box (supplement §3)
+OUT_OF_RANGE_POLICIES = ("warn", "fallback", "ignore")
