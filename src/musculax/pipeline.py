@@ -95,6 +95,8 @@ def fwd_acceleration(model, d: Data) -> Data:
 
 
 def forward(model, q, qd, tau=None, lengths: bool = False) -> Data:
-    """All four stages at one state (unbatched: ``q``, ``qd``, ``tau`` (nq,))."""
+    """All four stages at one state (unbatched: ``q``, ``qd``, ``tau`` (nq,)); returns the filled
+    :class:`~musculax.data.Data`. Wrap it in ``jax.jit`` (``jax.jit(forward)(model, q, qd)``); the
+    public functions of :mod:`musculax.dynamics` are jitted readers of it."""
     d = fwd_position(model, make_data(model, q, qd, tau), lengths)
     return fwd_acceleration(model, fwd_actuation(model, fwd_velocity(model, d)))
