@@ -295,7 +295,8 @@ def part_rk4(cfg):
     with _baseline_worktree(cfg["baseline_rev"]) as old_src:
         for name in names:
             new = _rk4_in_subprocess(name, cfg["rk4_steps"], cfg["repeats"])
-            old = _rk4_in_subprocess(name, cfg["rk4_steps"], cfg["repeats"], old_src) if old_src else None
+            base = old_src and name in cfg.get("rk4_baseline_models", names)
+            old = _rk4_in_subprocess(name, cfg["rk4_steps"], cfg["repeats"], old_src) if base else None
             row = dict(model=name, step_us=new["step_us"], compile_s=new["compile_s"])
             if old is not None:
                 row.update(previous_step_us=old["step_us"], previous_compile_s=old["compile_s"],
@@ -434,9 +435,13 @@ FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), masses=("none", "
             path_models=("arm26", "Rajagopal2016"), path_batch=1000, moment_arm_states=5,
             rk4_models=("example_arm", "example_arm_massless", "leg6dof9musc:none", "leg6dof9musc:physiological",
                         "Rajagopal2016:none", "Rajagopal2016:physiological"), rk4_steps=500,
+            # the previous version's Rajagopal2016 RK4 step does not compile in 30 min (issue 10: 4.6 ms
+            # massless, measured then by hand), so it is not rerun
+            rk4_baseline_models=("example_arm", "example_arm_massless", "leg6dof9musc:none",
+                                 "leg6dof9musc:physiological"),
             grad_steps=500, grad_inertial=True, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256,
             f32_steps=1000, f32_models=("example arm", "leg6dof9musc"),
-            compile_models=("arm26", "Rajagopal2016"), compile_timeout=1800)
+            compile_models=("arm26", "Rajagopal2016"), compile_timeout=900)
 SMOKE = dict(models=("leg6dof9musc",), masses=("none",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
              moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, grad_inertial=False,
              tp_batches=(4,), tp_steps=10, f32_batch=2, f32_steps=10, f32_models=("leg6dof9musc",), compile_models=(),
@@ -555,6 +560,8 @@ def main(argv=None):
     ap.add_argument("--baseline-rev", default=None, help="git revision of the previous version for the RK4 comparison")
     ap.add_argument("--smoke", action="store_true", help="toy sizes (CI)")
     ap.add_argument("--only", nargs="*", choices=sorted(PARTS), default=None)
+    ap.add_argument("--resume", action="store_true",
+                    help="with --json: keep the parts already in that file (written after each part) and run the rest")
     a = ap.parse_args(argv)
     import jax
     import mujoco
@@ -567,15 +574,23 @@ def main(argv=None):
                 machine=f"{os.cpu_count()} cores ({platform.machine()}), {jax.default_backend().upper()} backend",
                 versions=f"Python {platform.python_version()}, JAX {jax.__version__}, OpenSim 4.6, MuJoCo {mujoco.__version__}, float64",
                 load_start=f"{os.getloadavg()[0]:.1f}", baseline_rev=a.baseline_rev, mujoco=mujoco.__version__)
+    from musculax.atomic import write_atomic
+
     results = {}
+    if a.resume and a.json and a.json.exists():
+        saved = json.loads(a.json.read_text())
+        results = saved["results"]
+        meta["load_start"] = saved["meta"].get("load_start", meta["load_start"])
     for name in (a.only or PARTS):
+        if name in results:
+            continue
         results[name] = PARTS[name](cfg)
+        if a.json:   # after every part: a long run that is stopped keeps what it measured (--resume)
+            write_atomic(a.json, json.dumps({"meta": meta, "results": results}, indent=1, default=str))
     meta["load_end"] = f"{os.getloadavg()[0]:.1f}"
     text = report(results, meta)
     print(text)
     if a.json:
-        from musculax.io.files import write_atomic
-
         write_atomic(a.json, json.dumps({"meta": meta, "results": results}, indent=1, default=str))
     if a.write:
         write_section(a.write, text)
