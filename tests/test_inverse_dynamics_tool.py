@@ -249,13 +249,20 @@ def test_muscle_mass_options_through_cli(case, tmp_path):
     # included, for many minutes (docs/BENCHMARKS.md): its massive options are left to the leg (the
     # same code path); the wrapped muscles' inertia is checked on small models in
     # test_wrapping_muscles.py
-    opts = ("0",) if case["name"] == "arm26" else ("0", "0.8", "physiological")
+    opts = ("0",) if case["name"] == "arm26" else ("0", "0.8", "physiological", "physiological added")
     for opt in opts:
-        p = tmp_path / f"{opt}.sto"
+        p = tmp_path / f"{opt.replace(' ', '_')}.sto"
+        mass, *policy = opt.split()
         assert main(["id", str(case["path"]), str(case["motion"]), "-o", str(p), "-q", "--lowpass", "6",
-                     "--muscle-mass", opt]) == 0
+                     "--muscle-mass", mass] + (["--mass-policy", *policy] if policy else [])) == 0
         out[opt] = mx.io.read_storage(p).data
     assert np.array_equal(out["0"], base.data)  # fraction 0 is the massless model, exactly
     for opt in opts[1:]:
         rel = np.max(np.abs(out[opt][:, 1:] - base.data[:, 1:])) / np.max(np.abs(base.data[:, 1:]))
         assert rel > 1e-3, opt
+    if "physiological" in out:  # added puts the muscles' weight on top: a much larger change than conserve
+        rel = {o: np.max(np.abs(out[o][:, 1:] - base.data[:, 1:])) for o in ("physiological", "physiological added")}
+        assert rel["physiological added"] > 2 * rel["physiological"], rel
+    # a fraction conserves by construction: asking to add it is refused (exit status 2)
+    assert main(["id", str(case["path"]), str(case["motion"]), "-o", str(tmp_path / "x.sto"), "-q",
+                 "--muscle-mass", "0.5", "--mass-policy", "added"]) == 2

@@ -207,6 +207,9 @@ def main(argv=None) -> int:
     i.add_argument("--muscle-mass", type=_muscle_mass, default={}, metavar="none|physiological|FRACTION",
                    help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
                         "of each segment's mass into its muscles")
+    i.add_argument("--mass-policy", choices=["conserve", "added"], default="conserve",
+                   help="with physiological masses: take them out of the bodies along each path (conserve, default: "
+                        "total mass unchanged) or add them on top of OpenSim's bodies (added); FRACTION conserves")
     i.add_argument("--lowpass", type=float, default=None, metavar="HZ",
                    help="low-pass cut-off of the coordinates in Hz (default: no filter, OpenSim's -1)")
     i.add_argument("--include-padding", action="store_true",
@@ -264,7 +267,10 @@ def main(argv=None) -> int:
         if args.lowpass is not None and args.lowpass <= 0:
             p.error("--lowpass must be positive")
         try:
-            run_id(args.model, args.motion, args.out, args.muscle_mass, args.lowpass,
+            mass = dict(args.muscle_mass)
+            if "muscle_mass" in mass or args.mass_policy != "conserve":
+                mass["mass_policy"] = args.mass_policy
+            run_id(args.model, args.motion, args.out, mass, args.lowpass,
                    check_ranges=not args.no_range_check, include_padding=args.include_padding, quiet=args.quiet)
         except (ModelError, MotionError) as e:
             print(f"musculax id: error: {e}", file=sys.stderr)

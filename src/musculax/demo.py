@@ -206,6 +206,7 @@ def run_demo(out_dir="musculax-demo", duration=2.0, dt=5e-4, q0=None, integrator
     summary = dict(
         total_mass_kg=inertial.total_mass(),
         muscle_mass_kg=float(jnp.sum(inertial.mp_mass)),
+        mass_policy="conserve",  # models.arm's default: the muscles' mass comes out of the segments
         peak_angle_difference_deg={c: float(np.degrees(dq[:, i].max())) for i, c in enumerate(inertial.coordinate_names)},
         relative_energy_drift=drift,
         wall_time_s=None,
@@ -282,6 +283,8 @@ def format_summary(s) -> str:
     lines = [
         "musculax demo: passive swing of the example arm (shoulder + elbow)",
         f"  total mass {s['total_mass_kg']:.3f} kg, of which {s['muscle_mass_kg']:.3f} kg in the muscles (inertial run)",
+        f"  mass policy: {s.get('mass_policy', 'conserve')} (physiological muscle mass taken out of the segments "
+        "along each path; total mass as with massless muscles)",
     ]
     if s.get("elbow_spring"):
         k, rest = s["elbow_spring"]

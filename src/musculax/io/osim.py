@@ -52,6 +52,9 @@ unless ``strict=False``.
 
 Muscle mass (``load_osim``)
 ---------------------------
+How much each muscle weighs (``muscle_mass``) and whose mass that is (``mass_policy``);
+the policy and the physiological formula live in :mod:`musculax.muscles.mass`.
+
 ``muscle_mass=None``
     massless muscles: the model is OpenSim's.
 ``muscle_mass={name: kg}``
@@ -60,6 +63,14 @@ Muscle mass (``load_osim``)
     ``m = ρ · F_max / σ · L_opt`` with ρ = 1059.7 kg/m³ (muscle density,
     Mendez & Keys 1960) and σ = 0.61 MPa (specific tension; Arnold et al.
     2010, which the Rajagopal and gait models use); both are arguments.
+``mass_policy="conserve"`` (default)
+    OpenSim's segment masses already contain the muscle tissue: each muscle's
+    mass is taken out of the bodies its path lies along (by path length on
+    each, weighted by the body's mass; exact rule in
+    :mod:`musculax.muscles.mass`), so bodies + muscles weigh what OpenSim's
+    bodies weigh. A split that leaves a body without mass is a ModelError.
+``mass_policy="added"``
+    the muscle mass comes on top of OpenSim's bodies (the model gets heavier).
 ``fraction=f``
     moves the share ``f`` of every body's mass into the muscles attached to
     it, so the model's total mass is unchanged: body ``b`` keeps
@@ -67,7 +78,8 @@ Muscle mass (``load_osim``)
     ``f m_b`` to the loaded muscles with at least one path point on ``b``,
     split in proportion to their physiological volume ``F_max · L_opt``. A
     muscle attached to several bodies sums its shares. Bodies without loaded
-    muscles keep all their mass. ``model.summary()`` reports the split.
+    muscles keep all their mass. Conserving by construction (``mass_policy``
+    must be ``"conserve"``). ``model.summary()`` reports every split.
 """
 
 from __future__ import annotations
@@ -88,10 +100,8 @@ from ..joints import TransformAxis
 from ..joints import functions as fn
 from ..model import (GROUND, MAX_WRAPS, euler_xyz, Body, ConditionalPathPoint, Coordinate, Coupler, Frame, Joint,
                      ModelBuilder, MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
-
-#: muscle density (kg/m³) and specific tension (Pa) of the "physiological" option
-MUSCLE_DENSITY = 1059.7
-SPECIFIC_TENSION = 0.61e6
+from ..muscles.mass import (MUSCLE_DENSITY, SPECIFIC_TENSION, check_policy,  # noqa: F401 (re-exported)
+                            conserve_body_mass, physiological_mass)
 
 
 class OsimWarning(UserWarning):
@@ -915,7 +925,8 @@ def muscle_masses(document: OsimDocument, muscles, muscle_mass=None, fraction=No
     if isinstance(muscle_mass, str):
         if muscle_mass != "physiological":
             raise ModelError(f"muscle_mass must be None, a dict, or 'physiological', got {muscle_mass!r}")
-        masses = {m.name: density * m.max_isometric_force / specific_tension * m.optimal_fiber_length for m in muscles}
+        masses = {m.name: float(physiological_mass(m.max_isometric_force, m.optimal_fiber_length, density,
+                                                   specific_tension)) for m in muscles}
         info.append(("muscle mass", f"physiological: rho {density:g} kg/m^3 * F_max / sigma {specific_tension:g} Pa * L_opt"))
         return masses, scale, info
     if isinstance(muscle_mass, Mapping):
@@ -972,7 +983,8 @@ def _wrap_surface(d: OsimDocument, w, cache):
     return surf
 
 
-def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float | None = None,
+def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str = "conserve",
+              fraction: float | None = None,
               density: float = MUSCLE_DENSITY, specific_tension: float = SPECIFIC_TENSION,
               strict: bool = True, warn: bool = True, wrap_method: str = "opensim"):
     """Load an OpenSim model file as a musculax :class:`~musculax.Model`.
@@ -982,6 +994,9 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
         muscle_mass: ``None`` (massless muscles, OpenSim's model), a dict
             ``{muscle: kg}``, or ``"physiological"`` (ρ · F_max/σ · L_opt).
         mass_points: point masses per muscle (METHOD §4).
+        mass_policy: ``"conserve"`` (default: the muscles' mass is taken out of the bodies
+            along their paths, total mass unchanged; :mod:`musculax.muscles.mass`) or
+            ``"added"`` (on top of OpenSim's bodies, which already hold the muscle tissue).
         fraction: move this share of every body's mass into its muscles
             (total mass unchanged); exclusive with ``muscle_mass``.
         density, specific_tension: ρ (kg/m³) and σ (Pa) of ``"physiological"``.
@@ -1002,6 +1017,10 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
     CoordinateSet order minus coupled (dependent) coordinates, locked ones
     are removed too.
     """
+    check_policy(mass_policy)
+    if fraction is not None and mass_policy != "conserve":
+        raise ModelError(f"fraction={fraction!r} moves body mass into the muscles (it conserves by construction); "
+                         f"mass_policy={mass_policy!r} does not apply to it")
     d = parse_osim(path, strict=strict)
     # wrapping is decided here (parse_osim only lists it): see _muscle_wraps
     not_applied = list(d.not_applied)
@@ -1036,6 +1055,12 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
         model = b.build()
     except ModelError as e:
         raise ModelError(f"{d.path}: {e}") from None
+    if fraction is None and any(v > 0 for v in masses.values()):
+        if mass_policy == "conserve":
+            model = conserve_body_mass(model, d.path)
+        else:
+            model = dataclasses.replace(model, info=model.info + (
+                ("mass policy", "added: muscle mass on top of OpenSim's bodies (total mass grows)"),))
     if warn and not_applied:
         warnings.warn(OsimWarning(f"{d.path}: not applied:\n  - " + "\n  - ".join(not_applied)), stacklevel=2)
     return model

@@ -32,9 +32,11 @@ Sources of the numbers (published values; the geometry is ours):
   W.M., Delp S.L. (2005) "A model of the upper extremity for simulating
   musculoskeletal surgery and analyzing neuromuscular control", Ann. Biomed.
   Eng. 33(6):829–840.
-* Muscle mass from physiology (METHOD §4): ``m = ρ · F_max/σ · L_opt`` with
-  muscle density ρ = 1059.7 kg/m³ (Mendez & Keys 1960) and specific tension
-  σ = 0.61 MPa (Arnold et al. 2010, Ann. Biomed. Eng. 38:269–279).
+* Muscle mass from physiology (METHOD §4, :mod:`musculax.muscles.mass`):
+  ``m = ρ · F_max/σ · L_opt`` with muscle density ρ = 1059.7 kg/m³ (Mendez &
+  Keys 1960) and specific tension σ = 0.61 MPa (Arnold et al. 2010, Ann.
+  Biomed. Eng. 38:269–279), taken out of the segments (de Leva's masses
+  include the muscles) by the ``"conserve"`` policy of that module.
 * Wrapping triceps (``triceps=True``): the medial head of Holzbaur et al.
   (2005), TRImed — F_max 624.3 N, optimal fibre length 0.1138 m, tendon slack
   length 0.0908 m, pennation 9° (the values of their model, as shipped in
@@ -55,10 +57,11 @@ import numpy as np
 
 from ..paths.wrapped import set_wrap_mode
 from ..model import Body, Coordinate, Joint, ModelBuilder, Muscle, Frame, WrapSurface
+from ..muscles.mass import MUSCLE_DENSITY as RHO, SPECIFIC_TENSION as SIGMA  # noqa: F401 (kg/m³, Pa)
+from ..muscles.mass import check_policy, conserve_body_mass
+from ..muscles.mass import physiological_mass as _physiological_mass
 
 BODY_MASS = 75.0  # kg
-RHO = 1059.7  # kg/m³
-SIGMA = 0.61e6  # Pa
 
 # de Leva (1996), males: mass fraction, length (m), COM fraction from proximal
 # end, radii of gyration as fractions of length (sagittal, transverse, longitudinal)
@@ -127,21 +130,24 @@ def _forearm_hand():
 
 
 def physiological_mass(f_max, l_opt):
-    """``ρ F_max L_opt / σ`` (kg) for ``F_max`` N and ``L_opt`` m (METHOD §4)."""
-    return RHO * f_max / SIGMA * l_opt
+    """``ρ F_max L_opt / σ`` (kg) for ``F_max`` N and ``L_opt`` m (METHOD §4; :mod:`musculax.muscles.mass`)."""
+    return float(_physiological_mass(f_max, l_opt))
 
 
 def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, muscle_mass_scale: float = 1.0,
         path_points: bool = True, triceps: bool = False, wrap_mode: str = "learned", triceps_wrap: bool = True,
-        elbow_spring=None):
+        elbow_spring=None, mass_policy: str = "conserve"):
     """Build the example arm.
 
     ``shoulder``: include the shoulder hinge (else the humerus is welded to the
     thorax at 0 flexion). ``inertial``: muscles carry their physiological mass
-    (times ``muscle_mass_scale``), taken out of the segments they attach to so
-    the total moving mass is the same as with ``inertial=False``; each muscle's
-    mass is removed equally from its moving attachment bodies, and a segment's
-    inertia is scaled with its mass (COM kept). ``mass_points``: K per muscle.
+    (times ``muscle_mass_scale``); ``mass_policy`` "conserve" (default) takes it
+    out of the segments along each path (:func:`musculax.muscles.mass.conserve_body_mass`:
+    by path length on each moving segment weighted by its mass, the segment's
+    inertia scaled with its mass, COM kept), so the total mass is the same as
+    with ``inertial=False``; "added" puts it on top of the segments. A muscle on
+    fixed bodies only (the deltoid with ``shoulder=False``) is then massless.
+    ``mass_points``: K per muscle.
     ``path_points``: route ``biceps_long`` through its path points
     (:data:`PATH_POINTS`); ``False`` gives the straight Type I line.
 
@@ -164,30 +170,21 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
     """
     if wrap_mode not in WRAP_MODES:
         raise ValueError(f"unknown wrap_mode {wrap_mode!r}; known: {', '.join(WRAP_MODES)}")
+    check_policy(mass_policy)
     mu, cu, Iu = _segment(*DE_LEVA["upper_arm"])
     mf, cf, If = _forearm_hand()
-    seg = {"humerus": [mu, cu, Iu], "forearm": [mf, cf, If]}
+    seg = {"humerus": (mu, cu, Iu), "forearm": (mf, cf, If)}
     masses = {}
-    table = {k: (ob, ib, F, L) for k, (ob, _, ib, _, F, L) in MUSCLES.items()}
+    table = {k: (F, L) for k, (_, _, _, _, F, L) in MUSCLES.items()}
     if triceps:
-        t = TRICEPS
-        table[t["name"]] = (t["origin"][0], t["insertion"][0], t["max_isometric_force"], t["optimal_fiber_length"])
-    for name, (ob, ib, F, L) in table.items():
-        m = physiological_mass(F, L) * muscle_mass_scale if inertial else 0.0
-        masses[name] = m
-        if inertial and shoulder is False and ob == "ground":
-            pass  # origin on the (fixed) thorax: its share still comes out of the moving segment
-        movers = [b for b in (ob, ib) if b != "ground"]
-        for b in movers:
-            seg[b][0] -= m / len(movers)
+        table[TRICEPS["name"]] = (TRICEPS["max_isometric_force"], TRICEPS["optimal_fiber_length"])
+    for name, (F, L) in table.items():
+        masses[name] = physiological_mass(F, L) * muscle_mass_scale if inertial else 0.0
     spring = {} if elbow_spring is None else dict(stiffness=float(elbow_spring[0]), rest=float(elbow_spring[1]))
     b = ModelBuilder(gravity=(0.0, -9.81, 0.0), name="arm")
     for name in ("humerus", "forearm"):
         m, c, I = seg[name]
-        base = {"humerus": mu, "forearm": mf}[name]
-        if m <= 0:
-            raise ValueError("muscle_mass_scale leaves a segment without mass")
-        b.add_body(Body(name, m, (0.0, -c, 0.0), I * (m / base)))
+        b.add_body(Body(name, m, (0.0, -c, 0.0), I))
     if shoulder:
         b.add_joint(Joint("shoulder", "revolute", "ground", "humerus", coordinates=[
             Coordinate("shoulder_flex", default=0.0, range=(-np.pi / 2, np.pi))]))
@@ -212,6 +209,8 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
         b.info.append(("source", "wrapping triceps: Holzbaur 2005 TRImed parameters and TRI elbow cylinder"))
     b.info.append(("source", "de Leva 1996 segments (75 kg male); Holzbaur 2005 muscle forces"))
     model = b.build()
+    if inertial and mass_policy == "conserve":
+        model = conserve_body_mass(model)
     if triceps and triceps_wrap and wrap_mode == "learned":
         model = set_wrap_mode(model, "learned")
     return model
