@@ -155,10 +155,12 @@ def test_unsupported_forces_and_constraints(tmp_path):
     text = PENDULUM.replace("<objects>\n\t\t\t\t<CoordinateActuator", "<objects>" + spring + "<CoordinateActuator", 1)
     assert spring in text
     path = _write(tmp_path, text)
-    with pytest.raises(mx.ModelError, match=r"SpringGeneralizedForce name='spring'.*would change the dynamics"):
+    # a force it cannot model is left out and named in the one warning (tests/test_osim_forces.py), or refused
+    with pytest.raises(mx.ModelError, match=r"spring \(SpringGeneralizedForce\): spring, not supported \(line \d+\)"):
+        mx.load_osim(path, unsupported_forces="error")
+    with pytest.warns(mx.io.UnsupportedForceWarning,
+                      match=r"(?s)spring \(SpringGeneralizedForce\).*actuators not loaded.*Torq1, Torq2"):
         mx.load_osim(path)
-    with pytest.warns(mx.io.OsimWarning, match=r"(?s)spring.*SpringGeneralizedForce.*actuators not loaded.*Torq1, Torq2"):
-        mx.load_osim(path, strict=False)
     weld = '<WeldConstraint name="w"><socket_frame1>/ground</socket_frame1><socket_frame2>/bodyset/rod2</socket_frame2></WeldConstraint>'
     text = PENDULUM.replace('<ConstraintSet name="constraintset">\n\t\t\t<objects />',
                             f'<ConstraintSet name="constraintset"><objects>{weld}</objects>')

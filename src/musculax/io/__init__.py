@@ -1,6 +1,6 @@
 """File formats: OpenSim models (:mod:`.osim`) and Storage motion files (:mod:`.storage`)."""
 
-from .osim import OsimWarning, load_osim, parse_osim  # noqa: F401
+from .osim import OsimWarning, UnsupportedForceWarning, load_osim, parse_osim  # noqa: F401
 from .storage import (  # noqa: F401
     Storage,
     coordinate_motion_types,

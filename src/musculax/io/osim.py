@@ -45,10 +45,23 @@ What maps to what
   III, METHOD §5.3); muscles with other wrap objects (tori) keep their
   straight path-point path and are listed as not applied.
 
-Everything else is listed in one :class:`OsimWarning`; a force or constraint
-that would change the dynamics (springs, contact, ligaments, enforced
-non-coupler constraints, prescribed coordinates) is a :class:`ModelError`
-unless ``strict=False``.
+Everything else is listed in one :class:`OsimWarning` per load. Forces the
+loader cannot model (contact, springs, bushings, ligaments, expression-based
+forces, muscles of a class without a force model, unknown force types) are
+never dropped silently: each is named with its class in that one warning,
+which is then an :class:`UnsupportedForceWarning` (a subclass: turn it into an
+error with ``warnings.simplefilter("error", UnsupportedForceWarning)``, or
+refuse them with ``unsupported_forces="error"``). An enforced non-coupler
+constraint or a prescribed coordinate (the motion itself would differ) is a
+:class:`ModelError` unless ``strict=False``.
+
+Element names with ``::`` (OpenSim writes e.g.
+``<HuntCrossleyForce::ContactParametersSet>``; to a namespace-aware parser
+they are unbound prefixes) are read as written: the file's bytes have each
+``::`` inside a tag name replaced by a placeholder that occurs nowhere in the
+file before the (defused: no entities, no external references) parse, and
+back afterwards; nothing else changes, so lines and columns in errors are the
+file's.
 
 Muscle mass (``load_osim``)
 ---------------------------
@@ -87,6 +100,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import warnings
 import xml.etree.ElementTree as ET
 from typing import Mapping, Sequence
@@ -102,10 +116,16 @@ from ..model import (GROUND, MAX_WRAPS, euler_xyz, Body, ConditionalPathPoint, C
                      ModelBuilder, MovingPathPoint, Muscle, MuscleWrap, PathPoint, WrapSurface)
 from ..muscles.mass import (MUSCLE_DENSITY, SPECIFIC_TENSION, check_policy,  # noqa: F401 (re-exported)
                             conserve_body_mass, physiological_mass)
+from ..muscles.params import supported_classes as supported_muscle_classes
 
 
 class OsimWarning(UserWarning):
     """Parts of an OpenSim model that the loader did not apply."""
+
+
+class UnsupportedForceWarning(OsimWarning):
+    """The load's one :class:`OsimWarning`, when it lists forces the model does without (their
+    omission changes the dynamics: contact, springs, ligaments, muscles without a force model…)."""
 
 
 # ------------------------------------------------------------ parsed records
@@ -171,6 +191,8 @@ class OsimDocument:
     coordinate_order: list  # CoordinateSet order, all coordinates
     not_applied: list  # human-readable lines for the warning
     notes: list  # informational lines (disabled elements and the like)
+    #: forces that act in OpenSim but not here, ``"name (Class)"`` each (listed in the warning)
+    unsupported_forces: list = dataclasses.field(default_factory=list)
 
 
 # -------------------------------------------------------------- XML reading
@@ -188,6 +210,23 @@ class _LineTreeBuilder(ET.TreeBuilder):
         return el
 
 
+#: a start or end tag whose name holds ``::`` (OpenSim's ``HuntCrossleyForce::ContactParametersSet``)
+_COLON_TAG = re.compile(rb"(</?)([A-Za-z_][A-Za-z0-9_.\-]*(?:::[A-Za-z0-9_.\-]+)+)")
+
+
+def _protect_colons(data: bytes):
+    """``(data, placeholder)``: every ``::`` inside a tag name replaced by a placeholder of XML
+    name characters that occurs nowhere in ``data`` (``None`` when there is none to replace).
+    Only the bytes of tag names change, and no line breaks, so positions stay the file's lines."""
+    if b"::" not in data:
+        return data, None
+    ph = b"_cc_"
+    while ph in data:
+        ph = b"_" + ph + b"_"
+    out, n = _COLON_TAG.subn(lambda m: m.group(1) + m.group(2).replace(b"::", ph), data)
+    return (out, ph.decode()) if n else (data, None)
+
+
 class _Doc:
     """Parsed XML plus element locations."""
 
@@ -198,7 +237,8 @@ class _Doc:
         builder.parser = parser
         try:
             with open(self.path, "rb") as f:
-                parser.feed(f.read())
+                data, ph = _protect_colons(f.read())
+            parser.feed(data)
             self.root = parser.close()
         except ET.ParseError as e:
             line, col = e.position
@@ -207,6 +247,10 @@ class _Doc:
             raise ModelError(f"{self.path}: refused unsafe XML ({type(e).__name__}: {e})") from None
         except OSError as e:
             raise ModelError(f"cannot read {self.path}: {e}") from None
+        if ph is not None:
+            for el in self.root.iter():
+                if ph in el.tag:
+                    el.tag = el.tag.replace(ph, "::")
         self.lines = builder.lines
         self.parent = {c: p for p in self.root.iter() for c in p}
 
@@ -429,6 +473,18 @@ _PASSIVE_FORCES = {"CoordinateLimitForce", "SpringGeneralizedForce", "Expression
                    "Blankevoort1991Ligament", "RollingOnSurfaceConstraint"}
 
 
+#: what a passive force is, for the warning (the rest are "not supported")
+_FORCE_KINDS = {
+    **dict.fromkeys(("HuntCrossleyForce", "ElasticFoundationForce", "SmoothSphereHalfSpaceForce"), "contact force"),
+    **dict.fromkeys(("BushingForce", "FunctionBasedBushingForce", "ExpressionBasedBushingForce"), "bushing"),
+    **dict.fromkeys(("Ligament", "Blankevoort1991Ligament"), "ligament"),
+    **dict.fromkeys(("PointToPointSpring", "SpringGeneralizedForce", "PathSpring"), "spring"),
+    **dict.fromkeys(("ExpressionBasedCoordinateForce", "ExpressionBasedPointToPointForce"), "expression-based force"),
+    "CoordinateLimitForce": "coordinate limit force",
+    **dict.fromkeys(("PrescribedForce", "ExternalForce"), "applied external force"),
+}
+
+
 def _independent_axes(axes, used):
     """Replace unused axes when the three are dependent (as OpenSim's SpatialTransform does)."""
     A = [np.asarray(a, float) / np.linalg.norm(a) for a in axes]
@@ -470,14 +526,20 @@ def _coordinate(doc, el, not_applied, strict):
 
 
 # ---------------------------------------------------------------- parsing
-def parse_osim(path, strict: bool = True) -> OsimDocument:
+def parse_osim(path, strict: bool = True, unsupported_forces: str = "warn") -> OsimDocument:
     """Read an ``.osim`` file into builder descriptions (no model is built).
 
     Raises :class:`ModelError` naming the element (file, line, XML path) for
     malformed XML, missing sockets, unknown bodies or coordinates, and, with
-    ``strict``, for forces or constraints whose omission would change the
-    dynamics.
+    ``strict``, for constraints or prescribed coordinates whose omission would
+    change the motion. Forces without a model here (contact, springs, bushings,
+    ligaments, muscle classes without a force model, unknown types) go to
+    ``OsimDocument.unsupported_forces`` (``"name (Class)"``) for the load's one
+    warning; ``unsupported_forces="error"`` refuses them instead, all in one
+    :class:`ModelError` naming each with its file line.
     """
+    if unsupported_forces not in ("warn", "error"):
+        raise ModelError(f"unsupported_forces must be 'warn' or 'error', got {unsupported_forces!r}")
     doc = _Doc(path)
     root = doc.root
     if root.tag == "OpenSimDocument":
@@ -666,24 +728,32 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
     muscles = []
     fset = model_el.find("ForceSet/objects")
     actuators = []
+    dropped = []  # (element, "name (Class)", why): acting in OpenSim, not here
+    modelled = set(supported_muscle_classes())
     for f in (list(fset) if fset is not None else []):
         name = f.get("name") or f.tag
         applies = doc.flag(f, "appliesForce", True) and not doc.flag(f, "isDisabled", False)
         gp = f.find("GeometryPath")
         if gp is not None and f.find("max_isometric_force") is not None:
             muscles.append(_muscle(doc, f, gp, frames, coord_owner, applies))
+            if applies and f.tag not in modelled:
+                dropped.append((f, f"{name} ({f.tag})", "muscle class without a force model (path and mass loaded, "
+                                                        f"no tension; modelled: {', '.join(sorted(modelled))})"))
         elif f.tag in _ACTUATORS:
             actuators.append(name)
+        elif not applies:
+            notes.append(f"force {name!r} ({f.tag}) is disabled in the file")
         elif f.tag in _PASSIVE_FORCES or gp is not None:
-            if not applies:
-                notes.append(f"force {name!r} ({f.tag}) is disabled in the file")
-                continue
-            msg = f"force {name!r} ({f.tag}) is not supported"
-            if strict:
-                raise doc.error(f, msg + " and would change the dynamics (set appliesForce false, or strict=False)")
-            not_applied.append(msg + " (ignored: the dynamics differ from OpenSim's)")
+            dropped.append((f, f"{name} ({f.tag})", f"{_FORCE_KINDS.get(f.tag, 'force')}, not supported"))
         else:
-            not_applied.append(f"force {name!r}: unknown type {f.tag} (ignored)")
+            dropped.append((f, f"{name} ({f.tag})", "unknown force type"))
+    if dropped and unsupported_forces == "error":
+        raise ModelError(f"{doc.path}: {len(dropped)} force(s) act in OpenSim but cannot be modelled here (their "
+                         "omission changes the dynamics; unsupported_forces='warn' loads without them):\n  - "
+                         + "\n  - ".join(f"{what}: {why} (line {doc.lines.get(el, '?')})" for el, what, why in dropped))
+    if dropped:
+        not_applied.append(f"{len(dropped)} force(s) not modelled, the dynamics differ from OpenSim's: "
+                           + "; ".join(f"{what}: {why}" for _, what, why in dropped))
     if actuators:
         not_applied.append(f"{len(actuators)} actuators not loaded (no force without controls): {', '.join(actuators)}")
 
@@ -730,7 +800,7 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
     if missing:
         raise doc.error(model_el.find("BodySet"), f"bodies without a joint: {', '.join(missing)}")
     return OsimDocument(doc.path, model_el.get("name", ""), version, gravity, ordered, joints, couplers, muscles,
-                        wraps, coord_order, not_applied, notes)
+                        wraps, coord_order, not_applied, notes, [what for _, what, _ in dropped])
 
 
 def _eval_at_zero(f):
@@ -986,7 +1056,8 @@ def _wrap_surface(d: OsimDocument, w, cache):
 def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str = "conserve",
               fraction: float | None = None,
               density: float = MUSCLE_DENSITY, specific_tension: float = SPECIFIC_TENSION,
-              strict: bool = True, warn: bool = True, wrap_method: str = "opensim"):
+              strict: bool = True, warn: bool = True, wrap_method: str = "opensim",
+              unsupported_forces: str = "warn"):
     """Load an OpenSim model file as a musculax :class:`~musculax.Model`.
 
     Args:
@@ -1000,8 +1071,12 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str
         fraction: move this share of every body's mass into its muscles
             (total mass unchanged); exclusive with ``muscle_mass``.
         density, specific_tension: ρ (kg/m³) and σ (Pa) of ``"physiological"``.
-        strict: refuse forces/constraints whose omission changes the dynamics.
-        warn: issue the :class:`OsimWarning` listing what was not applied.
+        strict: refuse constraints and prescribed coordinates whose omission changes the motion.
+        warn: issue the :class:`OsimWarning` listing what was not applied. Forces the model
+            does without are listed whatever ``warn`` says (never dropped silently): the one
+            warning is then an :class:`UnsupportedForceWarning`.
+        unsupported_forces: ``"warn"`` (default: such forces are left out and named in the
+            warning) or ``"error"`` (one :class:`ModelError` naming them all).
         wrap_method: cylinder construction of wrapped muscles, "opensim" (OpenSim 4.6's,
             for parity with the file) or "geodesic" (the true shortest path).
 
@@ -1021,7 +1096,7 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str
     if fraction is not None and mass_policy != "conserve":
         raise ModelError(f"fraction={fraction!r} moves body mass into the muscles (it conserves by construction); "
                          f"mass_policy={mass_policy!r} does not apply to it")
-    d = parse_osim(path, strict=strict)
+    d = parse_osim(path, strict=strict, unsupported_forces=unsupported_forces)
     # wrapping is decided here (parse_osim only lists it): see _muscle_wraps
     not_applied = list(d.not_applied)
     loadable = list(d.muscles)
@@ -1061,6 +1136,9 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str
         else:
             model = dataclasses.replace(model, info=model.info + (
                 ("mass policy", "added: muscle mass on top of OpenSim's bodies (total mass grows)"),))
-    if warn and not_applied:
+    if d.unsupported_forces:  # never silent: the dynamics differ from OpenSim's
+        shown = not_applied if warn else [n for n in not_applied if "force(s) not modelled" in n]
+        warnings.warn(UnsupportedForceWarning(f"{d.path}: not applied:\n  - " + "\n  - ".join(shown)), stacklevel=2)
+    elif warn and not_applied:
         warnings.warn(OsimWarning(f"{d.path}: not applied:\n  - " + "\n  - ".join(not_applied)), stacklevel=2)
     return model
