@@ -28,10 +28,19 @@ Sources of the numbers (published values; the geometry is ours):
   parameters", J. Biomech. 29(9):1223–1230, Table 4 (males), for a 75 kg
   subject. Forearm and hand are merged into one rigid segment (parallel-axis
   theorem).
-* Maximum isometric forces and optimal fibre lengths: Holzbaur K.R.S., Murray
-  W.M., Delp S.L. (2005) "A model of the upper extremity for simulating
-  musculoskeletal surgery and analyzing neuromuscular control", Ann. Biomed.
-  Eng. 33(6):829–840.
+* Maximum isometric forces, optimal fibre lengths and pennation angles at
+  optimal length: Holzbaur K.R.S., Murray W.M., Delp S.L. (2005) "A model of
+  the upper extremity for simulating musculoskeletal surgery and analyzing
+  neuromuscular control", Ann. Biomed. Eng. 33(6):829–840 (as shipped in
+  OpenSim's arm26 for TRIlong 12°, TRIlat and TRImed 9°, BIClong and BRA 0°;
+  their DELT1, 22°, for the anterior deltoid).
+* Hill-type force model (:data:`HILL`): every muscle is a ``Thelen2003Muscle``
+  (arm26's model, OpenSim's defaults for its curve constants), so
+  :func:`musculax.muscles.muscle_set` builds a set from :func:`hill_muscles`.
+  Tendon slack lengths are ours: Holzbaur's belong to their geometry, so each
+  is fitted to this arm's, ``L_s = L_MT(mid pose) − L_opt cos α_opt`` (fibre
+  at its optimal length in the middle of the range, shoulder 45°, elbow
+  1.3 rad), rounded to 0.1 mm.
 * Muscle mass from physiology (METHOD §4, :mod:`musculax.muscles.mass`):
   ``m = ρ · F_max/σ · L_opt`` with muscle density ρ = 1059.7 kg/m³ (Mendez &
   Keys 1960) and specific tension σ = 0.61 MPa (Arnold et al. 2010, Ann.
@@ -80,6 +89,22 @@ MUSCLES = {
     "triceps_lateral": ("humerus", (-0.012, -0.10, 0.0), "forearm", (-0.022, 0.012, 0.0), 624.3, 0.1138),
 }
 
+#: Hill-type parameters (Thelen2003Muscle): name → (tendon slack length m, pennation at optimal length rad).
+#: Pennation: Holzbaur 2005 (see the module docstring); tendon slack: ours, fitted to this geometry so that
+#: L_s + L_opt cos α = the path length in the mid pose (shoulder π/4, elbow 1.3 rad), to 0.1 mm
+HILL = {
+    "deltoid_anterior": (0.0248, np.radians(22.0)),
+    "biceps_long": (0.1626, 0.0),
+    "brachialis": (0.0398, 0.0),
+    "triceps_long": (0.1621, np.radians(12.0)),
+    "triceps_lateral": (0.0874, np.radians(9.0)),
+    "triceps_medial": (0.0454, np.radians(9.0)),
+}
+#: the pose the tendon slack lengths are fitted in (shoulder, elbow) rad: the middle of both ranges
+MID_POSE = (np.pi / 4, 1.3)
+#: every muscle's OpenSim class (its force model, :mod:`musculax.muscles`)
+MUSCLE_CLASS = "Thelen2003Muscle"
+
 # path points (body, location m) between origin and insertion; geometry is ours: over the
 # anterior humeral head (radius ≈ 0.024 m about the glenohumeral centre) and the distal
 # anterior humerus above the elbow, so the path stays in front of both joint centres
@@ -88,7 +113,8 @@ PATH_POINTS = {
 }
 
 
-# the wrapping triceps (``arm(triceps=True)``): Holzbaur 2005, medial head (TRImed) parameters. Origin:
+# the wrapping triceps (``arm(triceps=True)``): Holzbaur 2005, medial head (TRImed) parameters (its tendon
+# slack length 0.0908 m belongs to Holzbaur's path; ours is HILL's, fitted to this path). Origin:
 # TRImed's origin in Holzbaur's model (arm26's TRImed-P1, r_humerus (−0.00838, −0.13695)), placed at
 # the same offset from the elbow centre (arm26's elbow at (0.0061, −0.2904)): 1.45 cm posterior,
 # 0.1535 m above it. Insertion (ours) on the olecranon, 1.9 cm from the elbow centre (the forearm
@@ -102,7 +128,8 @@ _TRIMED_ORIGIN = (-0.00838 - 0.0061, -0.13695 + 0.2904)  # arm26 TRImed-P1 relat
 TRICEPS = dict(name="triceps_medial",
                origin=("humerus", (_TRIMED_ORIGIN[0], -DE_LEVA["upper_arm"][1] + _TRIMED_ORIGIN[1], 0.0)),
                insertion=("forearm", (-0.009, 0.0165, 0.0)), max_isometric_force=624.3,
-               optimal_fiber_length=0.1138, tendon_slack_length=0.0908, pennation_angle=np.radians(9.0))
+               optimal_fiber_length=0.1138, tendon_slack_length=HILL["triceps_medial"][0],
+               pennation_angle=HILL["triceps_medial"][1])
 # Holzbaur's "TRI" cylinder: radius 0.016 m, length 0.05 m, centred at the elbow joint centre, axis z
 # (the elbow flexion axis); quadrant "all" (the path takes the shorter side, here the posterior one)
 TRICEPS_WRAP = dict(radius=0.016, length=0.05)
@@ -132,6 +159,35 @@ def _forearm_hand():
 def physiological_mass(f_max, l_opt):
     """``ρ F_max L_opt / σ`` (kg) for ``F_max`` N and ``L_opt`` m (METHOD §4; :mod:`musculax.muscles.mass`)."""
     return float(_physiological_mass(f_max, l_opt))
+
+
+def _muscles(masses, mass_points=10, path_points=True, triceps=False, triceps_wrap=True):
+    """The arm's :class:`~musculax.Muscle` descriptions, masses ``{name: kg}``."""
+    out = []
+    for name, (ob, o, ib, i, F, L) in MUSCLES.items():
+        via = PATH_POINTS.get(name, []) if path_points else []
+        ls, pen = HILL[name]
+        out.append(Muscle(name, [(ob, o), *via, (ib, i)], mass=masses.get(name, 0.0), mass_points=mass_points,
+                          max_isometric_force=F, optimal_fiber_length=L, tendon_slack_length=ls,
+                          pennation_angle=pen, params={"type": MUSCLE_CLASS}))
+    if triceps:
+        t = TRICEPS
+        surf = WrapSurface("cylinder", "humerus", radius=TRICEPS_WRAP["radius"], length=TRICEPS_WRAP["length"],
+                           translation=(0.0, -DE_LEVA["upper_arm"][1], 0.0), quadrant="all", name="TRI")
+        out.append(Muscle(t["name"], [t["origin"], t["insertion"]], mass=masses.get(t["name"], 0.0),
+                          mass_points=mass_points, max_isometric_force=t["max_isometric_force"],
+                          optimal_fiber_length=t["optimal_fiber_length"],
+                          tendon_slack_length=t["tendon_slack_length"], pennation_angle=t["pennation_angle"],
+                          params={"type": MUSCLE_CLASS}, wraps=[surf] if triceps_wrap else []))
+    return out
+
+
+def hill_muscles(triceps: bool = False, path_points: bool = True):
+    """The arm's muscles as :class:`~musculax.Muscle` descriptions (massless; same order as
+    ``arm(triceps=…).muscle_names``) with their Hill-type parameters (:data:`HILL`,
+    ``params["type"]`` = :data:`MUSCLE_CLASS`): ``musculax.muscles.muscle_set(hill_muscles())``
+    is their force model."""
+    return _muscles({}, path_points=path_points, triceps=triceps)
 
 
 def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, muscle_mass_scale: float = 1.0,
@@ -193,19 +249,9 @@ def arm(shoulder: bool = True, inertial: bool = True, mass_points: int = 10, mus
     b.add_joint(Joint("elbow", "revolute", "humerus", "forearm",
                       parent_frame=Frame((0.0, -DE_LEVA["upper_arm"][1], 0.0)),
                       coordinates=[Coordinate("elbow_flex", default=0.0, range=(0.0, 2.6), **spring)]))
-    for name, (ob, o, ib, i, F, L) in MUSCLES.items():
-        via = PATH_POINTS.get(name, []) if path_points else []
-        b.add_muscle(Muscle(name, [(ob, o), *via, (ib, i)], mass=masses[name], mass_points=mass_points,
-                            max_isometric_force=F, optimal_fiber_length=L))
+    for m in _muscles(masses, mass_points, path_points, triceps, triceps_wrap):
+        b.add_muscle(m)
     if triceps:
-        t = TRICEPS
-        surf = WrapSurface("cylinder", "humerus", radius=TRICEPS_WRAP["radius"], length=TRICEPS_WRAP["length"],
-                           translation=(0.0, -DE_LEVA["upper_arm"][1], 0.0), quadrant="all", name="TRI")
-        b.add_muscle(Muscle(t["name"], [t["origin"], t["insertion"]], mass=masses[t["name"]], mass_points=mass_points,
-                            max_isometric_force=t["max_isometric_force"],
-                            optimal_fiber_length=t["optimal_fiber_length"],
-                            tendon_slack_length=t["tendon_slack_length"], pennation_angle=t["pennation_angle"],
-                            wraps=[surf] if triceps_wrap else []))
         b.info.append(("source", "wrapping triceps: Holzbaur 2005 TRImed parameters and TRI elbow cylinder"))
     b.info.append(("source", "de Leva 1996 segments (75 kg male); Holzbaur 2005 muscle forces"))
     model = b.build()
