@@ -28,14 +28,22 @@ loader's path check):
 2. **Share of each body.** Muscle ``j`` (mass ``m_j``) takes ``m_j · ℓ_jb M_b / Σ_b' ℓ_jb' M_b'``
    from body ``b`` (``M_b`` the body's own mass): path length weighted by the body's mass, so a
    small bone the path runs over (a patella, a toe) is not made to carry a thigh muscle's
-   tissue. A muscle with no length on a moving body keeps no mass (its mass points could not
-   move): it is made massless and reported.
+   tissue. A muscle with no length on a moving body that has mass keeps no mass (it lies on
+   fixed bodies only, whose mass points could not move, or on massless ones, which have none to
+   give): it is made massless and reported.
 3. **The body afterwards.** A body that gives ``T_b = Σ_j`` (its shares) loses it uniformly:
    ``M' = M − T_b``, centre of mass unchanged, inertia about the COM scaled by ``M'/M`` (the
    tissue taken is assumed distributed like the body's own mass). Scaling keeps a positive
    definite inertia positive definite, so the one condition is ``M' > 0``; a split that breaks
    it (or leaves a body whose inertia was positive definite without it) is a
    :class:`~musculax.ModelError` naming the body and the muscles that drew on it.
+
+Why not the simpler rules (both tried on OpenSim's models): shares by path length alone ask
+Rajagopal2016's patellae (0.086 kg) for 0.91 kg each (the vasti run over them); removing the
+mass as point masses where the mass points sit leaves leg6dof9musc's tibia and Rajagopal2016's
+pelvis with inertias that are not positive definite (a hamstring's mass points lie up the thigh,
+far from both bones its path points are on). Path length × body mass with uniform scaling loads
+all of OpenSim's shipped models.
 
 The total mass (bodies + muscles) is then the bodies' original total, to rounding. The
 bookkeeping (mass moved from each body, by how many muscles) is appended to ``model.info``,
@@ -129,8 +137,8 @@ def conserve_body_mass(model, where: str = ""):
 
     The exact rule is the module docstring's. Muscle masses are ``model.mp_mass`` (nm, K) kg; the
     bodies' masses (nb,) and inertias (nb,3,3) change, COMs and everything else stay (so the
-    model keeps its compiled structure). A muscle with no path length on a moving body is made
-    massless. ``where`` (a file name) prefixes error messages. Raises
+    model keeps its compiled structure). A muscle with no path length on a moving body with mass
+    is made massless. ``where`` (a file name) prefixes error messages. Raises
     :class:`~musculax.ModelError` naming the body and its muscles when a body would be left
     with mass ≤ 0.
     """
@@ -170,7 +178,7 @@ def conserve_body_mass(model, where: str = ""):
         info.append(("mass moved", f"{s.body}: {s.mass_before:.6g} -> {s.mass_before - s.mass:.6g} kg "
                                    f"(-{s.mass:.6g} kg to {len(s.muscles)} muscle(s))"))
     if orphan:
-        info.append(("mass moved", f"made massless (no path length on a moving body): {', '.join(orphan)}"))
+        info.append(("mass moved", f"made massless (no path length on a moving body with mass): {', '.join(orphan)}"))
     dtype = model.body_mass.dtype
     extra = {"mp_mass": jnp.asarray(mk, dtype)} if orphan else {}
     return dataclasses.replace(model, body_mass=jnp.asarray(mass, dtype), body_inertia=jnp.asarray(inertia, dtype),
