@@ -110,8 +110,77 @@ def _sdiv(num, den):
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
 
 
+def _eberly_f(t, a2, k):
+    """Eberly's closest-point function and its t-derivative, ``(f, f')`` (scaled units).
+
+    ``a2`` (n,) squared semi-axes, ``k`` (n,) = ``a2 p²`` of the query point p; n = 2 (an ellipse) or 3.
+    ``f(t) = Π (t + a2_j)² − Σ_j k_j Π_{l≠j} (t + a2_l)²`` vanishes at the closest point's ``t``
+    (``x_j = a2_j p_j / (t + a2_j)``). Written as OpenSim's own terms, in the same order.
+    """
+    if a2.shape[-1] == 3:
+        P, Q, R = t + a2[0], t + a2[1], t + a2[2]
+        f = (P * Q * R) ** 2 - k[0] * (Q * R) ** 2 - k[1] * (P * R) ** 2 - k[2] * (P * Q) ** 2
+        fp = 2.0 * (P * Q * R * (Q * R + P * R + P * Q) - k[0] * Q * R * (Q + R) - k[1] * P * R * (P + R)
+                    - k[2] * P * Q * (P + Q))
+    else:
+        P, Q = t + a2[0], t + a2[1]
+        f = P * P * Q * Q - k[0] * Q * Q - k[1] * P * P
+        fp = 2.0 * (P * Q * (P + Q) - k[0] * Q - k[1] * P)
+    return f, fp
+
+
+@jax.custom_jvp
+def _eberly_root(a2, k, t0):
+    """Root ``t`` of :func:`_eberly_f` by Newton from ``t0``: ``(t, converged)``.
+
+    ``converged`` is OpenSim's flag: |f| < 1e-9 within 64 steps from OpenSim's start. Where OpenSim stops,
+    Newton goes on to the root itself (to |Δt| ≤ 1e-15 max(|t|, 1); usually 1–2 more steps), so that the
+    implicit-function derivative below is the exact derivative of the returned value; stopped where
+    OpenSim stops, the iterate can be far from the root where f has a near-double root (points inside, near
+    the evolute), and there the root's derivative is not the stopped iterate's (up to 0.2 off in a path's
+    Jacobian; the values differ by ~1e-9 relative, see tests/test_wrapping_ellipsoid.py). A ``while_loop``
+    runs only the steps needed (under ``vmap``: until every element is done); the implicit-function rule
+    hides it from autodiff: ``ṫ = −(∂f/∂a2·ȧ2 + ∂f/∂k·k̇) / f'(t)``.
+    """
+    def cond(c):
+        return c[3] & (c[2] < 2 * _NEWTON)
+
+    def body(c):
+        t, conv, n, _ = c
+        f, fp = _eberly_f(t, a2, k)
+        dt = _sdiv(f, fp)
+        conv = conv | ((jnp.abs(f) < _F_TOL) & (n < _NEWTON))        # OpenSim's stop
+        go = ~((conv | (n >= _NEWTON)) & (jnp.abs(dt) <= 1e-15 * jnp.maximum(jnp.abs(t), 1.0)))
+        return jnp.where(go, t - dt, t), conv, n + 1, go
+
+    c0 = (t0, jnp.zeros(jnp.shape(t0), bool), jnp.zeros((), jnp.int32), jnp.ones(jnp.shape(t0), bool))
+    t, conv, _, _ = jax.lax.while_loop(cond, body, c0)
+    return t, conv
+
+
+@_eberly_root.defjvp
+def _eberly_root_jvp(primals, tangents):
+    a2, k, t0 = primals
+    da2, dk, _ = tangents                      # the root does not depend on the start
+    t, done = _eberly_root(a2, k, t0)          # the custom function itself: every order stays differentiable
+    f_dot = jax.jvp(lambda a, b: _eberly_f(t, a, b)[0], (a2, k), (da2, dk))[1]
+    return (t, done), (-_sdiv(f_dot, _eberly_f(t, a2, k)[1]), np.zeros(np.shape(done), jax.dtypes.float0))
+
+
+def _eberly_root_fixed(a2, k, t0, steps=2 * _NEWTON, stop=False):
+    """Reference for the tests: Newton for :func:`_eberly_root` as a fixed count of steps, differentiated through
+    its iterations; ``stop=True`` stops where OpenSim stops (|f| < 1e-9, the previous implementation's value)."""
+    def step(_, c):
+        t, done = c
+        f, fp = _eberly_f(t, a2, k)
+        done = done | ((jnp.abs(f) < _F_TOL) if stop else False)
+        return jnp.where(done, t, t - _sdiv(f, fp)), done
+
+    return jax.lax.fori_loop(0, steps, step, (t0, jnp.zeros(jnp.shape(t0), bool)))
+
+
 def _closest_ellipse(a, b, u, v):
-    """Eberly's closest point on the ellipse (x/a)² + (y/b)² = 1 to (u, v), OpenSim's start and 64 Newton steps.
+    """Eberly's closest point on the ellipse (x/a)² + (y/b)² = 1 to (u, v), OpenSim's start and stop (|f| < 1e-9).
 
     Returns (x, y). The near-axis special branches (|u| or |v| ≤ 2e-13) are not reproduced.
     """
@@ -119,16 +188,7 @@ def _closest_ellipse(a, b, u, v):
     a2u2, b2v2 = a2 * u * u, b2 * v * v
     outside = (u / a) ** 2 + (v / b) ** 2 >= 1.0
     t0 = jnp.where(outside, jnp.maximum(a, b) * _safe_sqrt(u * u + v * v), 0.0)
-
-    def step(_, c):
-        t, done = c
-        P, Q = t + a2, t + b2
-        f = P * P * Q * Q - a2u2 * Q * Q - b2v2 * P * P
-        fp = 2.0 * (P * Q * (P + Q) - a2u2 * Q - b2v2 * P)
-        done = done | (jnp.abs(f) < _F_TOL)
-        return jnp.where(done, t, t - _sdiv(f, fp)), done
-
-    t, _ = jax.lax.fori_loop(0, _NEWTON, step, (t0, jnp.array(False)))
+    t, _ = _eberly_root(jnp.stack([a2, b2]), jnp.stack([a2u2, b2v2]), t0)
     return _sdiv(a2 * u, t + a2), _sdiv(b2 * v, t + b2)
 
 
@@ -142,17 +202,7 @@ def _closest_ellipsoid(A, p):
     k = a2 * p * p
     outside = jnp.sum((p / A) ** 2) >= 1.0
     t0 = jnp.where(outside, jnp.max(A) * _safe_norm(p), 0.0)
-
-    def step(_, c):
-        t, done = c
-        P, Q, R = t + a2[0], t + a2[1], t + a2[2]
-        f = (P * Q * R) ** 2 - k[0] * (Q * R) ** 2 - k[1] * (P * R) ** 2 - k[2] * (P * Q) ** 2
-        fp = 2.0 * (P * Q * R * (Q * R + P * R + P * Q) - k[0] * Q * R * (Q + R) - k[1] * P * R * (P + R)
-                    - k[2] * P * Q * (P + Q))
-        done = done | (jnp.abs(f) < _F_TOL)
-        return jnp.where(done, t, t - _sdiv(f, fp)), done
-
-    t, done = jax.lax.fori_loop(0, _NEWTON, step, (t0, jnp.array(False)))
+    t, done = _eberly_root(a2, k, t0)
     return _sdiv(a2 * p, t + a2), done
 
 
@@ -189,9 +239,10 @@ def _plane_point(A, r1, r2, p1p2):
     sv = r1[None, :] + tt[:, None] * r12[None, :]
     cs, conv = jax.vmap(_closest_ellipsoid, (None, 0))(A, sv)
     # OpenSim leaves its output untouched when Newton does not converge: the previous sample's point is reused
-    # (the first sample's "previous" is Frans' point for axis x)
+    # (the first sample's "previous" is Frans' point for axis x): a forward fill, index of the last converged one
     c_prev0 = _closest_in_plane(A, r1 + _sdiv(-r1[0], r12[0]) * r12, 0)
-    cs = jax.lax.scan(lambda prev, x: (jnp.where(x[1], x[0], prev),) * 2, c_prev0, (cs, conv))[1]
+    last = jax.lax.cummax(jnp.where(conv, jnp.arange(conv.shape[0]), -1))
+    cs = jnp.where((last >= 0)[:, None], cs[jnp.maximum(last, 0)], c_prev0)
     blades = jax.vmap(lambda d: _safe_unit(d, jnp.zeros(3)))(cs - sv)
     v = _safe_unit(jnp.sum(blades, 0), jnp.array([1.0, 0.0, 0.0]))
     c_fan = _closest_ellipsoid(A, r1 + 0.5 * r12 + v)[0]
@@ -212,7 +263,9 @@ def _flip_to_quadrant(A, c1, fw, axis, sign):
     flip = jnp.where(c1[axis] >= 0.0, 1.0, -1.0) != sign
     c = c1.at[axis].set(-c1[axis])
     fwc = jnp.minimum(fw, 1.0)
-    pulled = c.at[axis].set(c[axis] + fwc * (0.0 - c[axis]))
+    # fw = −inf (Frans only) leaves c unpulled; the pull is then computed with 0 (double where: a −inf
+    # factor in the unused branch would turn reverse-mode cotangents into NaN)
+    pulled = c.at[axis].set(c[axis] + jnp.where(fwc > 0.0, fwc, 0.0) * (0.0 - c[axis]))
     # fw = 1 puts the coordinate exactly on the plane: Eberly's special (cross-section) branch
     c_blend = jnp.where(fwc == 1.0, _closest_in_plane(A, pulled, axis),
                         _closest_ellipsoid(A, jnp.where(fwc > 0.0, pulled, c))[0])
@@ -299,10 +352,10 @@ def _lm_tangent(pe, r0, p, A, vs, vs4):
 
 
 # ---------------------------------------------------------------- the arc
-def _arc_polyline(r1, r2, A, vs, vs4, factor, far, max_segments):
-    """OpenSim's arc polyline (scaled units): rays from a0 at equal angle steps, N = ⌊chord / 1 mm⌋ segments.
+def _arc_frame(r1, r2, A, vs, vs4, factor, max_segments):
+    """OpenSim's arc polyline set-up (scaled units): ray origin a0, in-plane basis (ar1, vsy), angle φ0, N.
 
-    Returns (pts (M+1, 3), N). Points past N repeat r2; N = 0 gives the chord r1 → r2.
+    a0 is the plane's point on the coordinate axis most parallel to its normal; N = ⌊|r1 − r2| / 1 mm⌋ ≤ cap.
     """
     imax = jnp.argmax(jnp.abs(vs))
     mu = _sdiv(-vs4, vs[imax])
@@ -315,9 +368,15 @@ def _arc_polyline(r1, r2, A, vs, vs4, factor, far, max_segments):
     vsy = jnp.cross(vsz, ar1)
     chord_m = _safe_norm(r1 - r2) / factor
     n = jnp.minimum(jnp.floor(chord_m / SEG_LENGTH), max_segments).astype(jnp.int32)
+    return a0, ar1, vsy, phi0, n
+
+
+def _arc_points(frame, r1, r2, A, far, k):
+    """Polyline points at indices ``k`` (m,) of :func:`_arc_frame`'s arc: the surface hits of rays from a0 at
+    equal angle steps (the long way round when ``far``); index 0 is r1, indices ≥ N are r2."""
+    a0, ar1, vsy, phi0, n = frame
     nf = jnp.maximum(n, 1).astype(jnp.float64)
     dphi = jnp.where(far, -(TWO_PI - phi0), phi0) / nf
-    k = jnp.arange(max_segments + 1)
     phi = k * dphi
     ray = jnp.cos(phi)[:, None] * ar1 + jnp.sin(phi)[:, None] * vsy
     f1, f2 = ray / A, a0 / A
@@ -327,13 +386,52 @@ def _arc_polyline(r1, r2, A, vs, vs4, factor, far, max_segments):
     mu3 = _sdiv(-bb + _safe_sqrt(bb * bb - 4.0 * aa * cc), 2.0 * aa)
     s = a0 + mu3[:, None] * ray
     kk = k[:, None]
-    pts = jnp.where(kk == 0, r1, jnp.where(kk >= jnp.maximum(n, 1), r2, s))
-    return pts, n
+    return jnp.where(kk == 0, r1, jnp.where(kk >= jnp.maximum(n, 1), r2, s))
+
+
+def _arc_polyline(r1, r2, A, vs, vs4, factor, far, max_segments):
+    """OpenSim's arc polyline (scaled units): rays from a0 at equal angle steps, N = ⌊chord / 1 mm⌋ segments.
+
+    Returns (pts (M+1, 3), N). Points past N repeat r2; N = 0 gives the chord r1 → r2.
+    """
+    frame = _arc_frame(r1, r2, A, vs, vs4, factor, max_segments)
+    return _arc_points(frame, r1, r2, A, far, jnp.arange(max_segments + 1)), frame[-1]
 
 
 # ------------------------------------------------------------------ the path
 _DUMMY_O = np.array([-2.0, 0.3, 0.1])   # × semi-axes: a configuration that wraps (sanitised branch)
 _DUMMY_I = np.array([2.0, 0.35, 0.2])
+
+
+def _decision(o, i, a_in):
+    """OpenSim's wrap decision (module docstring, step 2): ``(wraps, (A, factor, p1, p2, p1e, p2e))``, scaled units.
+
+    Closed form and cheap (no plane, no fan): the muscle path decides every candidate segment with it
+    and evaluates the whole construction once, for the chosen one.
+    """
+    good_a = jnp.all(a_in > 0.0)
+    a = jnp.where(good_a, a_in, 1.0)
+    factor = 3.0 / jnp.sum(a)
+    A = a * factor
+    p1, p2 = o * factor, i * factor
+    p1e = jnp.sum((p1 / A) ** 2) - 1.0
+    p2e = jnp.sum((p2 / A) ** 2) - 1.0
+    inside = (p1e < -1e-4) | (p2e < -1e-4)
+    ppm = jnp.sum(_safe_unit(p1, jnp.zeros(3)) * _safe_unit(p2, jnp.zeros(3))) - 1.0
+    collinear = jnp.abs(ppm) < 1e-4
+    f1, f2 = (p1 - p2) / A, p2 / A
+    aa, bb, cc = jnp.sum(f1 * f1), 2.0 * jnp.sum(f1 * f2), jnp.sum(f2 * f2) - 1.0
+    disc = bb * bb - 4.0 * aa * cc
+    sq = _safe_sqrt(disc)
+    l1, l2 = _sdiv(-bb + sq, 2.0 * aa), _sdiv(-bb - sq, 2.0 * aa)
+    crosses = (disc >= 0.0) & (aa > _TINY) & (l1 > 0.0) & (l1 < 1.0) & (l2 > 0.0) & (l2 < 1.0)
+    return good_a & ~inside & ~collinear & crosses, (A, factor, p1, p2, p1e, p2e)
+
+
+def ellipsoid_wraps(origin, insertion, dimensions):
+    """Whether :func:`ellipsoid_path` wraps (() bool), without constructing the path. The quadrant never matters."""
+    return _decision(jnp.asarray(origin, jnp.float64), jnp.asarray(insertion, jnp.float64),
+                     jnp.asarray(dimensions, jnp.float64))[0]
 
 
 def ellipsoid_path(origin, insertion, dimensions, *, quadrant="all", max_segments=MAX_SEGMENTS):
@@ -360,24 +458,7 @@ def ellipsoid_path_q(origin, insertion, dimensions, axis, sign, *, max_segments=
     sign = jnp.asarray(sign, jnp.float64)
     o = jnp.asarray(origin, jnp.float64)
     i = jnp.asarray(insertion, jnp.float64)
-    a_in = jnp.asarray(dimensions, jnp.float64)
-    good_a = jnp.all(a_in > 0.0)
-    a = jnp.where(good_a, a_in, 1.0)
-    factor = 3.0 / jnp.sum(a)
-    A = a * factor
-    p1, p2 = o * factor, i * factor
-    p1e = jnp.sum((p1 / A) ** 2) - 1.0
-    p2e = jnp.sum((p2 / A) ** 2) - 1.0
-    inside = (p1e < -1e-4) | (p2e < -1e-4)
-    ppm = jnp.sum(_safe_unit(p1, jnp.zeros(3)) * _safe_unit(p2, jnp.zeros(3))) - 1.0
-    collinear = jnp.abs(ppm) < 1e-4
-    f1, f2 = (p1 - p2) / A, p2 / A
-    aa, bb, cc = jnp.sum(f1 * f1), 2.0 * jnp.sum(f1 * f2), jnp.sum(f2 * f2) - 1.0
-    disc = bb * bb - 4.0 * aa * cc
-    sq = _safe_sqrt(disc)
-    l1, l2 = _sdiv(-bb + sq, 2.0 * aa), _sdiv(-bb - sq, 2.0 * aa)
-    crosses = (disc >= 0.0) & (aa > _TINY) & (l1 > 0.0) & (l1 < 1.0) & (l2 > 0.0) & (l2 < 1.0)
-    wraps = good_a & ~inside & ~collinear & crosses
+    wraps, (A, factor, p1, p2, p1e, p2e) = _decision(o, i, jnp.asarray(dimensions, jnp.float64))
 
     # ---- wrapped branch on sanitised inputs
     p1 = jnp.where(wraps, p1, _DUMMY_O * A)
@@ -402,17 +483,20 @@ def ellipsoid_path_q(origin, insertion, dimensions, axis, sign, *, max_segments=
     # tangent points in the sphere-scaled space (x/A), where the plane section is a circle
     q1, q2 = p1 / A, p2 / A
     ns = _safe_unit(A * vs, vs)          # the plane vs·x + vs4 = 0 in the scaled space
-    t1 = _tangent_point(q1, ns, p1e, _lm_tangent(p1e, start, p1, A, vs, vs4) / A) * A
-    t2 = _tangent_point(q2, ns, p2e, _lm_tangent(p2e, start, p2, A, vs, vs4) / A) * A
-    pts, n = _arc_polyline(t1, t2, A, vs, vs4, factor, jnp.array(False), max_segments)
-    # wrong-way test on the first and last polyline segments (needs an interior point, N ≥ 2)
-    w1, w2 = pts[1], pts[jnp.maximum(n - 1, 0)]
-    back = (jnp.sum(_safe_unit(p1 - t1, jnp.zeros(3)) * _safe_unit(w1 - t1, jnp.zeros(3))) > 0.0) | \
-           (jnp.sum(_safe_unit(p2 - t2, jnp.zeros(3)) * _safe_unit(w2 - t2, jnp.zeros(3))) > 0.0)
+    # both LM runs in one (batched) loop
+    near = jax.vmap(_lm_tangent, (0, None, 0, None, None, None))(jnp.stack([p1e, p2e]), start, jnp.stack([p1, p2]),
+                                                                 A, vs, vs4)
+    t1 = _tangent_point(q1, ns, p1e, near[0] / A) * A
+    t2 = _tangent_point(q2, ns, p2e, near[1] / A) * A
+    frame = _arc_frame(t1, t2, A, vs, vs4, factor, max_segments)
+    n = frame[-1]
+    # wrong-way test on the first and last segments of the near-side polyline (needs an interior point, N ≥ 2):
+    # only its points 1 and N − 1, then the one polyline that is used
+    w = _arc_points(frame, t1, t2, A, jnp.array(False), jnp.stack([1, jnp.maximum(n - 1, 0)]))
+    back = (jnp.sum(_safe_unit(p1 - t1, jnp.zeros(3)) * _safe_unit(w[0] - t1, jnp.zeros(3))) > 0.0) | \
+           (jnp.sum(_safe_unit(p2 - t2, jnp.zeros(3)) * _safe_unit(w[1] - t2, jnp.zeros(3))) > 0.0)
     far = constrained & (n >= 2) & back
-    pts_far, _ = _arc_polyline(t1, t2, A, vs, vs4, factor, jnp.array(True), max_segments)
-    pts = jnp.where(far, pts_far, pts)
-    pts = pts / factor
+    pts = _arc_points(frame, t1, t2, A, far, jnp.arange(max_segments + 1)) / factor
     seg = _safe_norm(pts[1:] - pts[:-1])
     cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)])
     t1m, t2m = t1 / factor, t2 / factor

@@ -62,6 +62,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .loops import until_done
+
 TWO_PI = 2.0 * jnp.pi
 _TINY = 1e-30
 
@@ -251,7 +253,11 @@ _TANGENCY = 0.1 * np.pi / 180.0      # rad
 _SPIRAL_SEGMENT = 0.002              # m, OpenSim's wrap polyline segment length
 
 
-def _spiral_adjust(o, i, t1, t2, r, long_wrap):
+_SLIDE_BLOCK = 8                     # restarts per skippable block of the slide (13 blocks: 104 ≥ 101)
+_SLIDE_BLOCKS = -(-(_ADJUST_ITERATIONS + 1) // _SLIDE_BLOCK)
+
+
+def _spiral_adjust(o, i, t1, t2, r, long_wrap, mode="scan"):
     """OpenSim 4.6's tangent-point slide on a cylinder when the path has several PathWraps.
 
     With more than one PathWrap (OpenSim's ``singleWrap`` false), WrapCylinder samples its helix
@@ -260,6 +266,17 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap):
     to where the line end → helix point passes the tangent point's axial line, and restarts (at
     most 100 times). Returns the slid ``(t1, t2)`` (3,) and the helix length, m. Our
     restatement, in the cylinder frame (axis z through the origin).
+
+    Not an equation solve: the over-relaxed (1.5×) update stops at a 0.1° slope mismatch, or runs
+    out its 100 restarts (most random wraps do), so the result is OpenSim's stopped iterate, not a
+    tangency root, and the implicit-function theorem would give the derivative of a different
+    point. The exact derivative of what is computed is the one through the restarts actually taken:
+    the loop is :func:`.loops.until_done` over blocks of 8 restarts, a fixed-count ``scan``
+    (reverse-differentiable) that skips the blocks after the stop (under ``vmap``: once every element
+    has stopped). ``mode="while"``: a ``while_loop`` that stops
+    with the restarts (under ``vmap``: when every element has), for values that need no derivative (the
+    choice of a segment); ``mode="fixed"`` (tests' reference): the previous implementation's single loop of
+    101 masked restarts.
     """
     rad1 = jnp.stack([t1[0], t1[1], 0.0]) / r
     rad2 = jnp.stack([t2[0], t2[1], 0.0]) / r
@@ -284,7 +301,7 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap):
         ok = (jnp.abs(a_ - b_) > _TANGENCY) & (dxy > _TINY) & (jnp.abs(w[2] - p[2]) > _TINY)
         return ok, jnp.where(ok, tp[2] + 1.5 * (zstar - tp[2]), tp[2])
 
-    def body(_, c):
+    def body(c, _):
         z1, z2, n_it, done, Lw = c
         L_now = jnp.sqrt((r * th) ** 2 + (z2 - z1) ** 2)
         n_seg = jnp.maximum(jnp.floor(L_now / _SPIRAL_SEGMENT), 1.0)
@@ -297,45 +314,64 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap):
         z1s = jnp.where(ok1, z1n, z1)
         ok2, z2n = slide(i, p2, spiral(z1s, z1s + (z2 - z1), 1.0 - tt))
         redo = ~done & (n_seg >= 2.0) & (n_it < _ADJUST_ITERATIONS) & (ok1 | ok2)
+        # after the stop every further restart is a no-op (so the 104 of the blocks give OpenSim's 101)
         return (jnp.where(redo, z1n, z1), jnp.where(redo, z2n, z2), n_it + redo.astype(n_it.dtype),
-                done | ~redo, jnp.where(done, Lw, L_now))
+                done | ~redo, jnp.where(done, Lw, L_now)), None
 
     init = (t1[2], t2[2], jnp.zeros((), jnp.int32), jnp.array(False), jnp.zeros(()))
-    z1, z2, _, _, Lw = jax.lax.fori_loop(0, _ADJUST_ITERATIONS + 1, body, init)
+    if mode == "scan":
+        z1, z2, _, _, Lw = until_done(lambda c: jax.lax.scan(body, c, None, length=_SLIDE_BLOCK)[0], init,
+                                      lambda c: c[3], _SLIDE_BLOCKS)
+    elif mode == "while":
+        z1, z2, _, _, Lw = jax.lax.while_loop(lambda c: ~c[3], lambda c: body(c, None)[0], init)
+    else:
+        z1, z2, _, _, Lw = jax.lax.scan(body, init, None, length=_ADJUST_ITERATIONS + 1)[0]
     return jnp.stack([t1[0], t1[1], z1]), jnp.stack([t2[0], t2[1], z2]), Lw
 
 
-def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, method="geodesic", single=True):
-    """Wrapped path over a cylinder (axis z of the surface frame), METHOD §5.3.
+class _CylRaw(NamedTuple):
+    """A cylinder path before :func:`_assemble` (wrapped-branch values on sanitised inputs)."""
 
-    Args:
-      origin, insertion: (3,) points in surface coordinates, m.
-      radius: () cylinder radius, m.
-      quadrant: OpenSim side constraint ("all", "+x", "-x", "+y", "-y").
-      length: OpenSim's cylinder length (m) for its finite-length rule, or None (infinite).
-      method: "geodesic" (true shortest path) or "opensim" (OpenSim 4.6's construction).
-      single: "opensim" only: the muscle has one PathWrap (OpenSim's ``singleWrap``); with
-        several, OpenSim slides the tangent points (:func:`_spiral_adjust`).
-    Returns:
-      :class:`WrapPath` (no batch dims; use ``jax.vmap``).
+    o: jax.Array
+    i: jax.Array
+    wraps: jax.Array
+    t1: jax.Array
+    t2: jax.Array
+    l1: jax.Array
+    arc: jax.Array
+    l2: jax.Array
+    r: jax.Array
+    th1: jax.Array
+    dth: jax.Array
+    o_s: jax.Array         # sanitised origin, insertion, radius (the wrapped branch's inputs)
+    i_s: jax.Array
+    r_s: jax.Array
+    long_wrap: jax.Array
+    cuts: jax.Array        # the straight segment's projection crosses the circle (OpenSim's mandatory wrap)
+
+
+def _static_int(x):
+    return isinstance(x, (int, np.integer))
+
+
+def _cylinder_raw(o, i, r, axis, sign, length, method):
+    """Decision, sense and tangent points of a cylinder path, without the several-wraps slide.
+
+    ``axis`` ∈ {0, 1}, ``sign`` ∈ {−1, 0, 1}: Python ints (one variant compiled) or traced ints (every
+    variant in one program, selected per evaluation). ``length``: m, None or inf for infinite.
     """
-    if method not in ("geodesic", "opensim"):
-        raise ValueError(f"unknown method {method!r}")
-    axis, sign = QUADRANTS[quadrant]
-    if axis == 2:
-        raise ValueError("a cylinder quadrant must be on x or y")
-    o = jnp.asarray(origin, jnp.float64)
-    i = jnp.asarray(insertion, jnp.float64)
-    r = jnp.asarray(radius, jnp.float64)
     a, b = o[:2], i[:2]
     inside = (jnp.sum(a * a) <= r * r) | (jnp.sum(b * b) <= r * r) | (r <= 0.0)
     crosses, near = _segment_crosses(a, b, r)
-    if sign == 0:
-        wraps = crosses
-        sigma = jnp.where(a[0] * b[1] - a[1] * b[0] >= 0.0, 1.0, -1.0)
-        far = long_wrap = jnp.array(False)
-    else:
+    unconstrained = (crosses, jnp.where(a[0] * b[1] - a[1] * b[0] >= 0.0, 1.0, -1.0), jnp.array(False),
+                     jnp.array(False))
+    if _static_int(sign) and sign == 0:
+        wraps, sigma, far, long_wrap = unconstrained
+    elif _static_int(sign):
         wraps, sigma, far, long_wrap = _quadrant_cyl(a, b, r, near, crosses, axis, sign)
+    else:
+        q = _quadrant_cyl(a, b, r, near, crosses, axis, jnp.where(sign == 0, 1, sign))
+        wraps, sigma, far, long_wrap = (jnp.where(sign == 0, u, v) for u, v in zip(unconstrained, q))
     wraps = wraps & ~inside
     # sanitised inputs for the wrapped branch: finite values and gradients when unused
     a_s = jnp.where(wraps, a, _DUMMY_A)
@@ -360,14 +396,63 @@ def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, met
         arc = jnp.sqrt((r_s * dth) ** 2 + (h2 - h1) ** 2)
         l1, l2 = _safe_norm(t1 - o_s), _safe_norm(i_s - t2)
     if length is not None:
+        # OpenSim drops the wrap only when both tangent points lie beyond the ends (inf: never)
         half = 0.5 * length
         wraps = wraps & ~((jnp.abs(h1) > half) & (jnp.abs(h2) > half))
+    return _CylRaw(o, i, wraps, t1, t2, l1, arc, l2, r, th1, dth, o_s, i_s, r_s, long_wrap, crosses)
+
+
+def _cylinder_slid(c: _CylRaw, mode="scan") -> _CylRaw:
+    """:func:`_cylinder_raw` with OpenSim's several-wraps slide of the tangent points (:func:`_spiral_adjust`)."""
+    t1, t2, arc = _spiral_adjust(c.o_s, c.i_s, c.t1, c.t2, c.r_s, c.long_wrap, mode)
+    return c._replace(t1=t1, t2=t2, arc=arc, l1=_safe_norm(t1 - c.o_s), l2=_safe_norm(c.i_s - t2))
+
+
+def _cylinder_assemble(c: _CylRaw) -> WrapPath:
+    ex, ey, ez = jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]), jnp.array([0.0, 0.0, 1.0])
+    return _assemble(c.o, c.i, c.wraps, c.t1, c.t2, c.l1, c.arc, c.l2, c.r, c.th1, c.dth, c.t1[2], c.t2[2], ex, ey, ez)
+
+
+def cylinder_path(origin, insertion, radius, *, quadrant="all", length=None, method="geodesic", single=True):
+    """Wrapped path over a cylinder (axis z of the surface frame), METHOD §5.3.
+
+    Args:
+      origin, insertion: (3,) points in surface coordinates, m.
+      radius: () cylinder radius, m.
+      quadrant: OpenSim side constraint ("all", "+x", "-x", "+y", "-y").
+      length: OpenSim's cylinder length (m) for its finite-length rule, or None (infinite).
+      method: "geodesic" (true shortest path) or "opensim" (OpenSim 4.6's construction).
+      single: "opensim" only: the muscle has one PathWrap (OpenSim's ``singleWrap``); with
+        several, OpenSim slides the tangent points (:func:`_spiral_adjust`).
+    Returns:
+      :class:`WrapPath` (no batch dims; use ``jax.vmap``).
+    """
+    axis, sign = QUADRANTS[quadrant]
+    if axis == 2:
+        raise ValueError("a cylinder quadrant must be on x or y")
+    return cylinder_path_q(origin, insertion, radius, axis, sign, length=length, method=method, single=single)
+
+
+def cylinder_path_q(origin, insertion, radius, axis, sign, *, length=None, method="geodesic", single=True):
+    """:func:`cylinder_path` with the quadrant as (possibly traced) ints: ``axis`` ∈ {0, 1}, ``sign`` ∈ {−1, 0, 1}
+    (``sign`` 0: unconstrained, "all").
+
+    With traced ints one compiled function serves every quadrant (``vmap`` over cylinders that differ only by
+    quadrant); with Python ints it compiles the one variant, as :func:`cylinder_path`.
+    """
+    if method not in ("geodesic", "opensim"):
+        raise ValueError(f"unknown method {method!r}")
+    if not _static_int(axis):
+        axis = jnp.asarray(axis, jnp.int32)
+    if not _static_int(sign):
+        sign = jnp.asarray(sign, jnp.int32)
+    o = jnp.asarray(origin, jnp.float64)
+    i = jnp.asarray(insertion, jnp.float64)
+    r = jnp.asarray(radius, jnp.float64)
+    c = _cylinder_raw(o, i, r, axis, sign, length, method)
     if method == "opensim" and not single:
-        t1, t2, arc = _spiral_adjust(o_s, i_s, t1, t2, r_s, long_wrap)
-        h1, h2 = t1[2], t2[2]
-        l1, l2 = _safe_norm(t1 - o_s), _safe_norm(i_s - t2)
-    ex, ey = jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0])
-    return _assemble(o, i, wraps, t1, t2, l1, arc, l2, r, th1, dth, h1, h2, ex, ey, ez)
+        c = _cylinder_slid(c)
+    return _cylinder_assemble(c)
 
 
 def _assemble(o, i, wraps, t1, t2, l1, arc, l2, r, th1, dth, h1, h2, e1, e2, e3):
@@ -380,6 +465,26 @@ def _assemble(o, i, wraps, t1, t2, l1, arc, l2, r, th1, dth, h1, h2, e1, e2, e3)
 
 
 # --------------------------------------------------------------------- sphere
+def _sphere_decision(o, i, r):
+    """``(wraps, (a, b, e1, e2, e3))``: the decision of :func:`sphere_path` and its wrap-plane coordinates.
+
+    The path wraps when the segment crosses the sphere (any quadrant: the quadrant only picks the side).
+    """
+    eye = jnp.eye(3)
+    e1 = _safe_unit(o, eye[0])
+    # wrap plane through o, i and the centre; collinear fallback: the axis least aligned with e1
+    ref = eye[jnp.argmin(jnp.abs(e1))]
+    w_alt = ref - jnp.sum(ref * e1) * e1
+    w = i - jnp.sum(i * e1) * e1
+    e2 = _safe_unit(w, _safe_unit(w_alt, eye[1]))
+    e3 = jnp.cross(e1, e2)
+    a = jnp.stack([_safe_norm(o), 0.0])
+    b = jnp.stack([jnp.sum(i * e1), jnp.sum(i * e2)])
+    inside = (jnp.sum(o * o) <= r * r) | (jnp.sum(i * i) <= r * r) | (r <= 0.0)
+    crosses, _ = _segment_crosses(a, b, r)
+    return crosses & ~inside, (a, b, e1, e2, e3)
+
+
 def sphere_path(origin, insertion, radius, *, quadrant="all"):
     """Wrapped path over a sphere centred at the surface origin (great-circle geodesic), METHOD §5.3.
 
@@ -396,19 +501,7 @@ def sphere_path(origin, insertion, radius, *, quadrant="all"):
     o = jnp.asarray(origin, jnp.float64)
     i = jnp.asarray(insertion, jnp.float64)
     r = jnp.asarray(radius, jnp.float64)
-    eye = jnp.eye(3)
-    e1 = _safe_unit(o, eye[0])
-    # wrap plane through o, i and the centre; collinear fallback: the axis least aligned with e1
-    ref = eye[jnp.argmin(jnp.abs(e1))]
-    w_alt = ref - jnp.sum(ref * e1) * e1
-    w = i - jnp.sum(i * e1) * e1
-    e2 = _safe_unit(w, _safe_unit(w_alt, eye[1]))
-    e3 = jnp.cross(e1, e2)
-    a = jnp.stack([_safe_norm(o), 0.0])
-    b = jnp.stack([jnp.sum(i * e1), jnp.sum(i * e2)])
-    inside = (jnp.sum(o * o) <= r * r) | (jnp.sum(i * i) <= r * r) | (r <= 0.0)
-    crosses, _ = _segment_crosses(a, b, r)
-    wraps = crosses & ~inside
+    wraps, (a, b, e1, e2, e3) = _sphere_decision(o, i, r)
     a_s = jnp.where(wraps, a, _DUMMY_A)
     b_s = jnp.where(wraps, b, _DUMMY_B)
     r_s = jnp.where(wraps, r, 1.0)

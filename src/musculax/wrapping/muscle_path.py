@@ -14,27 +14,44 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .ellipsoid import ellipsoid_path, ellipsoid_point_at
-from .geometry import _segment_crosses, cylinder_path, point_at, sphere_path
+from .ellipsoid import ellipsoid_path_q, ellipsoid_point_at, ellipsoid_wraps
+from .geometry import (QUADRANTS, _cylinder_assemble, _cylinder_raw, _cylinder_slid, _safe_norm, _segment_crosses,
+                       _sphere_decision, point_at, sphere_path)
+from .loops import until_done
+
 
 # ----------------------------------------------------------- one wrapped segment
-def surface_path(kind, quadrant, method, a, b, dims, arc_segments=None, single=True):
+def _quadrant_ints(kind, quadrant, qint):
+    """(axis, sign) of a wrap slot: static from its quadrant name, or the traced ``qint`` (2,) when the name is None."""
+    if quadrant is not None:
+        return QUADRANTS[quadrant]
+    if kind == "sphere":
+        raise ValueError("a sphere's quadrant must be static (a name)")
+    return qint[0], qint[1]
+
+
+def surface_path(kind, quadrant, method, a, b, dims, arc_segments=None, single=True, qint=None):
     """``(path, mandatory)`` of one segment ``a → b`` (surface coordinates, m) over a surface.
 
     ``dims`` (3,): cylinder (radius, length (inf: infinite), ·), sphere (radius, ·, ·),
     ellipsoid (semi-axes; ``arc_segments``: static cap of its polyline arc). ``mandatory``: the path wraps and the straight line
     itself cuts the surface (OpenSim's "mandatoryWrap"), which decides the segment. ``single``
     (static): the muscle has one wrap (OpenSim's cylinder then skips its tangent-point slide).
+    ``quadrant`` None: the quadrant is ``qint`` = (axis, sign) (traced ints; cylinder and ellipsoid).
     """
+    axis, sign = _quadrant_ints(kind, quadrant, qint)
     if kind == "cylinder":
-        path = cylinder_path(a, b, dims[0], quadrant=quadrant, length=dims[1], method=method, single=single)
-        cuts = _segment_crosses(a[:2], b[:2], dims[0])[0]
+        c = _cylinder_raw(a, b, dims[0], axis, sign, dims[1], method)
+        if method == "opensim" and not single:
+            c = _cylinder_slid(c)
+        path = _cylinder_assemble(c)
+        cuts = c.cuts
     elif kind == "sphere":
         path = sphere_path(a, b, dims[0], quadrant=quadrant)
         cuts = _segment_crosses(a, b, dims[0])[0]
     else:
-        path = ellipsoid_path(a, b, dims, quadrant=quadrant, **({} if arc_segments is None else
-                                                                 dict(max_segments=arc_segments)))
+        path = ellipsoid_path_q(a, b, dims, axis, sign, **({} if arc_segments is None else
+                                                             dict(max_segments=arc_segments)))
         cuts = _segment_crosses(a / dims, b / dims, 1.0)[0]  # the unit sphere of the scaled frame
     return path, path.wrapped & cuts
 
@@ -112,11 +129,58 @@ def _segments_of(st, owner, stale=False):
     return order, rank, sp, seg, is_arc, own[:-1]
 
 
-def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale, w, st):
+def _choose(kind, quadrant, qint, method, single, S, seg_ok, dims, change_of):
+    """The segment a wrap takes (OpenSim's applyWrapObjects): ``(c, wraps)``, decided without the expensive path.
+
+    ``S`` (N, 3) sorted nodes in surface coordinates (no derivative needed: the choice is integer),
+    ``seg_ok`` (N−1,) the candidate segments. A sphere or an ellipsoid (any quadrant) and a cylinder with
+    quadrant "all" wrap only where the straight segment cuts the surface, so every wrapping segment is a
+    "mandatory" one and the choice is the first of them: a closed-form decision per candidate
+    (:func:`..ellipsoid.ellipsoid_wraps`, the sphere's and cylinder's tests). A quadrant cylinder can wrap
+    without cutting; then, with no mandatory one, the smallest length change decides: its closed-form
+    candidates give it directly, and with several wraps (OpenSim's slide, :func:`..geometry._spiral_adjust`)
+    only the competing candidates are slid, when at least two compete (``change_of(path, k)``: the change
+    of segment k), by the slide's ``while_loop`` (values only: the choice has no derivative).
+    """
+    a, b = S[:-1], S[1:]
+    if kind != "cylinder":
+        dec = (lambda p, q: _sphere_decision(p, q, dims[0])[0]) if kind == "sphere" else \
+              (lambda p, q: ellipsoid_wraps(p, q, dims))
+        cand = seg_ok & jax.vmap(dec)(a, b)
+        return jnp.argmax(cand), jnp.any(cand)
+    axis, sign = _quadrant_ints(kind, quadrant, qint)
+    raw = jax.vmap(lambda p, q: _cylinder_raw(p, q, dims[0], axis, sign, dims[1], method))(a, b)
+    cand = seg_ok & raw.wraps
+    if quadrant == "all":
+        return jnp.argmax(cand), jnp.any(cand)
+    mand = cand & raw.cuts
+    first = jnp.where(jnp.any(mand), jnp.argmax(mand), jnp.argmax(cand))
+    if method != "opensim" or single:
+        changes = jax.vmap(change_of)(jax.vmap(_cylinder_assemble)(raw), jnp.arange(cand.shape[0]))
+        return jnp.where(jnp.any(mand), first, jnp.argmin(jnp.where(cand, changes, jnp.inf))), jnp.any(cand)
+    # several wraps: slide the competing candidates one after the other (a while_loop over them, values
+    # only), first smallest change wins as in OpenSim; none to slide when a mandatory one decides
+    idx = jnp.nonzero(cand, size=cand.shape[0], fill_value=0)[0]
+    n = jnp.where(jnp.any(mand), 0, jnp.sum(cand))
+
+    def body(c):
+        j, best, bc = c
+        kk = idx[j]
+        path = _cylinder_assemble(_cylinder_slid(jax.tree_util.tree_map(lambda v: v[kk], raw), "while"))
+        ch = change_of(path, kk)
+        better = ch < best
+        return j + 1, jnp.where(better, ch, best), jnp.where(better, kk, bc)
+
+    slid = jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), n.dtype), jnp.asarray(jnp.inf), first))[2]
+    return jnp.where(n >= 2, slid, first), jnp.any(cand)
+
+
+def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale, w, st):
     """One wrap object's turn in a pass (OpenSim's applyWrapObjects): remove its tangent points, pick the
-    segment of its range to wrap (first mandatory one, else the smallest length change), insert the new
-    tangent points. The surface paths use the nodes' current positions; with ``stale`` the length change
-    measures from the segment ends' cached locations, as OpenSim's calcPathLengthChange does."""
+    segment of its range to wrap (first mandatory one, else the smallest length change, :func:`_choose`),
+    insert the new tangent points; the surface path itself is built once, for the chosen segment. The
+    surface paths use the nodes' current positions; with ``stale`` the length change measures from the
+    segment ends' cached locations, as OpenSim's calcPathLengthChange does."""
     N = st.pos.shape[0]
     n1, n2 = P + 2 * w, P + 2 * w + 1
     st = st._replace(present=st.present.at[n1].set(False).at[n2].set(False))
@@ -131,21 +195,22 @@ def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask,
     seg_ok = has & (k >= rank[first]) & (k < rank[last]) & pres[:-1] & pres[1:] & ~same_obj
     o, Rs = frames[w]
     S = (sp - o) @ Rs
-    paths, mand = jax.vmap(lambda a, b: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments,
-                                                     len(kinds) == 1))(S[:-1], S[1:])
-    if stale:
-        rp = _read_pos(st, True)[order]
-        t1w, t2w = o + paths.t1 @ Rs.T, o + paths.t2 @ Rs.T
-        wrapped_len = _safe_len(t1w - rp[:-1])[0] + paths.arc + _safe_len(rp[1:] - t2w)[0]
-        straight = _safe_len(rp[1:] - rp[:-1])[0]
-    else:
-        wrapped_len, straight = paths.length, _safe_len(sp[1:] - sp[:-1])[0]
-    cand = seg_ok & paths.wrapped
-    mand = cand & mand
-    change = jnp.where(cand, wrapped_len - straight, jnp.inf)
-    c = jnp.where(jnp.any(mand), jnp.argmax(mand), jnp.argmin(change))
-    wraps = jnp.any(cand)
-    pc = jax.tree_util.tree_map(lambda v: v[c], paths)
+    qint = None if qints is None else qints[w]
+
+    nd = jax.lax.stop_gradient      # the choice is integer: its inputs carry no derivative
+
+    rp = nd(_read_pos(st, True)[order] if stale else sp)
+    ow, Rw = nd(o), nd(Rs)
+
+    def change_of(path, kk):
+        # length change of wrapping segment kk by surface path ``path``, as OpenSim measures it
+        a, b = rp[kk], rp[kk + 1]
+        if stale:
+            return _safe_norm(ow + path.t1 @ Rw.T - a) + path.arc + _safe_norm(b - (ow + path.t2 @ Rw.T)) - _safe_norm(b - a)
+        return path.length - _safe_norm(b - a)
+
+    c, wraps = _choose(kinds[w], quads[w], nd(qint), method, len(kinds) == 1, nd(S), seg_ok, nd(dims[w]), change_of)
+    pc, _ = surface_path(kinds[w], quads[w], method, S[c], S[c + 1], dims[w], arc_segments, len(kinds) == 1, qint)
     ka, kb = skey[c], skey[c + 1]
     t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
     inf = jnp.inf
@@ -158,7 +223,7 @@ def _wrap_slot(kinds, quads, method, dims, arc_segments, frames, in_range, mask,
         paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen)
 
 
-def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None):
+def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None, quad_ints=None):
     """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
 
     OpenSim 4.6's GeometryPath: each wrap object in PathWrapSet order, on the current path (active path
@@ -173,12 +238,24 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     converged path. Not reproduced: OpenSim's swap of the first two wraps when the first does not
     wrap and the second has a point inside its surface.
 
+    Cost: each wrap decides all candidate segments in closed form and builds its surface path once, for
+    the segment it takes (:func:`_choose`). The passes are :func:`.loops.until_done`: a fixed-count
+    ``scan`` that skips the passes after the stop (under ``vmap``: once every muscle and state of the
+    batch has stopped). They are not an equation solve (OpenSim stops at a 0.5 mm change, and its cached
+    reads make the stopped length path-dependent), so the result is OpenSim's stopped one and its exact
+    derivative is the one through the passes taken, which this gives in every mode (forward, reverse,
+    nested); the implicit-function theorem is used inside (the ellipsoid's closest points), where an
+    equation is solved.
+
     Args:
-      kinds, quads, method: static surface variant per wrap slot (W = len(kinds)).
+      kinds, quads, method: static surface variant per wrap slot (W = len(kinds)); a quadrant None takes
+        the slot's traced ``quad_ints`` (cylinder, ellipsoid).
       Y: (P+4W, 3) m, active path points first (then padding), then each slot's surface frame points.
       mask: (P,) bool active points; in_range: (W, P) bool points of each PathWrap range.
       dims: (W, 3) surface sizes, sid: (W,) int surface identities, arc_segments (static) (see
       :func:`surface_path`); alpha: (K,) fractions.
+      quad_ints: optional (W, 2) int (axis, sign) per slot (:data:`..geometry.QUADRANTS`), used where
+        ``quads`` has None: one compiled program for groups that differ only by quadrant.
     Returns:
       ``L`` () m, segment lengths (P-1,) m between consecutive active points (wrapped ones
       include their wraps), mass points (K, 3) m world.
@@ -187,10 +264,12 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     X = Y[:P]
     frames = [_frame(Y[P + 4 * w:P + 4 * w + 4]) for w in range(W)]
     owner = jnp.asarray(np.concatenate([np.full(P, -1), np.repeat(np.arange(W), 2)]))
+    qints = None if quad_ints is None else jnp.asarray(quad_ints, jnp.int32)
     blank = tuple(jax.tree_util.tree_map(
         lambda s: jnp.zeros(s.shape, s.dtype),
-        jax.eval_shape(lambda a, b: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments, W == 1)[0],
-                       X[0], X[1])) for w in range(W))
+        jax.eval_shape(lambda a, b, q: surface_path(kinds[w], quads[w], method, a, b, dims[w], arc_segments, W == 1,
+                                                    q)[0], X[0], X[1], None if qints is None else qints[w]))
+        for w in range(W))
     st = _PathState(pos=jnp.concatenate([X, jnp.zeros((2 * W, 3))]),
                     key=jnp.concatenate([jnp.arange(P, dtype=jnp.float64), jnp.full(2 * W, jnp.inf)]),
                     present=jnp.concatenate([mask, jnp.zeros(2 * W, bool)]),
@@ -199,7 +278,7 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     # OpenSim's reported length reads cached tangent points (_cache_reads); with one wrap (one pass)
     # they are the final ones, so only several-wrap paths of the "opensim" method differ.
     stale = method == "opensim" and W > 1
-    args = (kinds, quads, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale)
+    args = (kinds, quads, qints, method, dims, arc_segments, frames, in_range, mask, sid, owner, P, stale)
 
     def one_pass(s):
         for w in range(W):
@@ -209,16 +288,15 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     if W == 1:
         st = one_pass(st)
     else:
-        def body(carry, _):
-            s, last, done = carry
+        def run(carry):
+            s, last, _ = carry
             new = one_pass(s)
             if stale:
                 new = _cache_reads(new)
             Ln = jnp.sum(_segments_of(new, owner, stale)[3])
-            s = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s, new)
-            return (s, jnp.where(done, last, Ln), done | (jnp.abs(Ln - last) < PASS_TOL)), None
+            return new, Ln, jnp.abs(Ln - last) < PASS_TOL
 
-        (st, _, _), _ = jax.lax.scan(body, (st, jnp.asarray(jnp.inf), jnp.asarray(False)), None, length=MAX_PASSES)
+        st = until_done(run, (st, jnp.asarray(jnp.inf), jnp.asarray(False)), lambda c: c[2], MAX_PASSES)[0]
 
     order, rank, sp, seg, is_arc, own = _segments_of(st, owner)
     cum = jnp.concatenate([jnp.zeros(1), jnp.cumsum(seg)])
