@@ -6,7 +6,10 @@ start of the branch (``benchmarks/wrap_legacy``, "old") and the current one ("ne
 
 * lengths ``L`` and lengths + ``J_Lq = ∂L/∂Y · J_Y`` (forward mode, as ``paths.wrapped`` forms it);
 * one jitted call (one state) and batched over ``--batch`` states (per-state cost);
-* compile time (lower + compile) and optimized HLO size of the single-call programs.
+* compile time (trace + lower + compile) and optimized HLO size of the single-call programs;
+* ``--what MP``: mass points with ``J_kq`` and ``J̇_kq q̇`` (jvp of jvp), as the dynamics' exact mode.
+
+Times are the smallest of repeated calls (robust to other processes on a shared machine).
 
 Prints a Markdown table with new/old ratios and the largest difference between the two results.
 ``--cache FILE`` keeps the "old" rows in a JSON file (they take minutes), ``--only`` filters groups.
@@ -19,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import time
 import warnings
@@ -57,8 +59,9 @@ def group_inputs(model, q, ix, W):
     return jax.jit(jax.vmap(one))(q)
 
 
-def group_functions(model, kinds, quads, ix, geo):
-    """``fL(Y, JY, m, r)`` and ``fLJ`` of one state (group's muscles vmapped), for implementation ``geo``."""
+def group_functions(model, kinds, quads, ix, geo, mp=False):
+    """``fL(Y, JY, m, r)`` and ``fLJ`` of one state (group's muscles vmapped), for implementation ``geo``;
+    with ``mp`` also ``fMP``: mass points with J and J̇q̇ (the dynamics' exact mode)."""
     W = len(kinds)
     dims, sid = model.wrap_dims[ix, :W], model.wrap_surface_id[ix, :W]
     alpha = model.mp_alpha[0, :1]
@@ -75,26 +78,38 @@ def group_functions(model, kinds, quads, ix, geo):
             return f(Yi), pw._along_q(f, Yi, JYi)
         return jax.vmap(one)(Y, JY, m, r, dims, sid)
 
-    return fL, fLJ
+    def fMP(Y, JY, m, r):
+        # mass points x, J_kq, J̇_kq q̇ as paths.wrapped._exact_points forms them (Ẏ := J_Y·1, b_Y := 0)
+        def one(Yi, JYi, mi, ri, di, si, a):
+            x = lambda yy: geo(kinds, quads, model.wrap_method, yy, mi, ri, di, si, a, model.wrap_arc_segments)[2]  # noqa: E731
+            Yd = JYi.sum(-1)
+            vel = lambda yy: jax.jvp(x, (yy,), (Yd,))[1]  # noqa: E731
+            return x(Yi), pw._along_q(x, Yi, JYi), jax.jvp(vel, (Yi,), (Yd,))[1]
+        return jax.vmap(one)(Y, JY, m, r, dims, sid, model.mp_alpha[ix])
+
+    return (fL, fLJ, fMP) if mp else (fL, fLJ)
 
 
 def _median_time(fn, args, repeats):
+    """Smallest of ``repeats`` timed calls (s): robust to other processes on a shared machine."""
     jax.block_until_ready(fn(*args))
     ts = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
         ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+    return min(ts)
 
 
-def measure(fn, one, batch, repeats):
-    """Compile time, HLO size, one call (s), batched per state (s), and both results."""
+def measure(fn, one, batch, repeats, batched=True):
+    """Compile time, HLO size, one call (s), batched per state (s), and the batched (else single) results."""
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*one).compile()
     t_c = time.perf_counter() - t0
     hlo = sum(1 for line in c.as_text().splitlines() if " = " in line)
     t1 = _median_time(c, one, repeats)
+    if not batched:
+        return dict(compile=t_c, hlo=hlo, call=t1), jax.tree_util.tree_map(np.asarray, c(*one))
     fb = jax.jit(jax.vmap(fn))
     t0 = time.perf_counter()
     cb = fb.lower(*batch).compile()
@@ -130,7 +145,8 @@ def main(argv=None):
     ap.add_argument("--cache", type=Path, help="JSON file for the old rows (read if present, else written)")
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--impl", choices=("both", "old", "new"), default="both")
-    ap.add_argument("--what", nargs="*", default=["L", "L+J"])
+    ap.add_argument("--what", nargs="*", default=["L", "L+J"], help="L, L+J, MP (mass points with J, J̇q̇)")
+    ap.add_argument("--mp-batch", action="store_true", help="also batch MP over the states")
     a = ap.parse_args(argv)
     cache = json.loads(a.cache.read_text()) if a.cache and a.cache.exists() else {}
     rows = []
@@ -150,8 +166,8 @@ def main(argv=None):
                     row["old"] = cache[ck]["m"]
                     res["old"] = [np.asarray(v) for v in cache[ck]["res"]]
                     continue
-                fL, fLJ = group_functions(model, kinds, quads, ix, IMPLS[impl])
-                meas, out = measure(fL if what == "L" else fLJ, one, batch, a.repeats)
+                fns = dict(zip(("L", "L+J", "MP"), group_functions(model, kinds, quads, ix, IMPLS[impl], mp=True)))
+                meas, out = measure(fns[what], one, batch, a.repeats, batched=what != "MP" or a.mp_batch)
                 row[impl] = meas
                 res[impl] = [np.asarray(v) for v in (out if isinstance(out, tuple) else (out,))]
                 if impl == "old" and a.cache:
@@ -167,10 +183,10 @@ def main(argv=None):
 
 def table(rows, batch):
     def f(row, impl, k, scale, fmt):
-        return fmt.format(row[impl][k] * scale) if impl in row else "—"
+        return fmt.format(row[impl][k] * scale) if k in row.get(impl, {}) else "—"
 
     def ratio(row, k):
-        return f"{row['old'][k] / row['new'][k]:.1f}×" if "old" in row and "new" in row else "—"
+        return f"{row['old'][k] / row['new'][k]:.1f}×" if k in row.get("old", {}) and k in row.get("new", {}) else "—"
 
     out = [f"| group | what | one call old / new (µs) | speed-up | batched ×{batch}, per state old / new (µs) | speed-up "
            "| compile old / new (s) | HLO instrs old / new | max |old − new| |",

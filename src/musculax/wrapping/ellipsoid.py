@@ -129,6 +129,20 @@ def _eberly_f(t, a2, k):
     return f, fp
 
 
+def _newton_body(c, a2, k):
+    """One step of :func:`_eberly_root`'s loop: carry ``(t, converged, step, go)``."""
+    t, conv, n, _ = c
+    f, fp = _eberly_f(t, a2, k)
+    dt = _sdiv(f, fp)
+    conv = conv | ((jnp.abs(f) < _F_TOL) & (n < _NEWTON))        # OpenSim's stop
+    go = ~((conv | (n >= _NEWTON)) & (jnp.abs(dt) <= 1e-15 * jnp.maximum(jnp.abs(t), 1.0)))
+    return jnp.where(go, t - dt, t), conv, n + 1, go
+
+
+def _newton_init(t0):
+    return t0, jnp.zeros(jnp.shape(t0), bool), jnp.zeros((), jnp.int32), jnp.ones(jnp.shape(t0), bool)
+
+
 @jax.custom_jvp
 def _eberly_root(a2, k, t0):
     """Root ``t`` of :func:`_eberly_f` by Newton from ``t0``: ``(t, converged)``.
@@ -138,24 +152,13 @@ def _eberly_root(a2, k, t0):
     implicit-function derivative below is the exact derivative of the returned value; stopped where
     OpenSim stops, the iterate can be far from the root where f has a near-double root (points inside, near
     the evolute), and there the root's derivative is not the stopped iterate's (up to 0.2 off in a path's
-    Jacobian; the values differ by ~1e-9 relative, see tests/test_wrapping_ellipsoid.py). A ``while_loop``
+    Jacobian; the values differ by ≲ 3e-7 m, see tests/test_wrapping_iterations.py). A ``while_loop``
     runs only the steps needed (under ``vmap``: until every element is done); the implicit-function rule
-    hides it from autodiff: ``ṫ = −(∂f/∂a2·ȧ2 + ∂f/∂k·k̇) / f'(t)``.
+    hides it from autodiff: ``ṫ = −(∂f/∂a2·ȧ2 + ∂f/∂k·k̇) / f'(t)``, one division at the root.
     """
-    def cond(c):
-        return c[3] & (c[2] < 2 * _NEWTON)
-
-    def body(c):
-        t, conv, n, _ = c
-        f, fp = _eberly_f(t, a2, k)
-        dt = _sdiv(f, fp)
-        conv = conv | ((jnp.abs(f) < _F_TOL) & (n < _NEWTON))        # OpenSim's stop
-        go = ~((conv | (n >= _NEWTON)) & (jnp.abs(dt) <= 1e-15 * jnp.maximum(jnp.abs(t), 1.0)))
-        return jnp.where(go, t - dt, t), conv, n + 1, go
-
-    c0 = (t0, jnp.zeros(jnp.shape(t0), bool), jnp.zeros((), jnp.int32), jnp.ones(jnp.shape(t0), bool))
-    t, conv, _, _ = jax.lax.while_loop(cond, body, c0)
-    return t, conv
+    c = jax.lax.while_loop(lambda c: c[3] & (c[2] < 2 * _NEWTON), lambda c: _newton_body(c, a2, k),
+                           _newton_init(t0))
+    return c[0], c[1]
 
 
 @_eberly_root.defjvp
@@ -167,16 +170,21 @@ def _eberly_root_jvp(primals, tangents):
     return (t, done), (-_sdiv(f_dot, _eberly_f(t, a2, k)[1]), np.zeros(np.shape(done), jax.dtypes.float0))
 
 
-def _eberly_root_fixed(a2, k, t0, steps=2 * _NEWTON, stop=False):
-    """Reference for the tests: Newton for :func:`_eberly_root` as a fixed count of steps, differentiated through
-    its iterations; ``stop=True`` stops where OpenSim stops (|f| < 1e-9, the previous implementation's value)."""
+def _eberly_root_fixed(a2, k, t0, polish=True):
+    """References for the tests, differentiated through their iterations: :func:`_eberly_root`'s loop as a
+    fixed count of steps (``polish``; same values), or the previous implementation's 64 steps stopped
+    where OpenSim stops (``polish=False``)."""
+    if polish:
+        c = jax.lax.fori_loop(0, 2 * _NEWTON, lambda _, c: _newton_body(c, a2, k), _newton_init(t0))
+        return c[0], c[1]
+
     def step(_, c):
         t, done = c
         f, fp = _eberly_f(t, a2, k)
-        done = done | ((jnp.abs(f) < _F_TOL) if stop else False)
+        done = done | (jnp.abs(f) < _F_TOL)
         return jnp.where(done, t, t - _sdiv(f, fp)), done
 
-    return jax.lax.fori_loop(0, steps, step, (t0, jnp.zeros(jnp.shape(t0), bool)))
+    return jax.lax.fori_loop(0, _NEWTON, step, (t0, jnp.zeros(jnp.shape(t0), bool)))
 
 
 def _closest_ellipse(a, b, u, v):

@@ -52,4 +52,31 @@ def until_done(step, carry, done_of, length):
 
         return jax.lax.cond(batch_all(done), lambda c: c, run, c), None
 
-    return jax.lax.scan(body, carry, None, length=length)[0]
+    return jax.lax.scan(body, _seeded(carry), None, length=length)[0]
+
+
+def _seeded(carry):
+    """``carry`` with every leaf made to depend on all of them (``+ 0·s``, s from the finite float leaves).
+
+    Values are unchanged. Why: ``scan``'s jvp and batching rules find which carries have tangents or a
+    batch axis by a fixed-point iteration, each round transforming the body again (and, nested, its inner
+    loops' bodies: rounds multiply with the depth). A carry that starts as a constant (zeros, counters,
+    flags) and picks up a tangent or a batch axis in the body costs a round; seeded, every leaf has them
+    from the start and each rule converges in one round (measured: tracing a two-wrap muscle's J_Lq
+    fell from 46 s to a few seconds).
+    """
+    leaves, tree = jax.tree_util.tree_flatten(carry)
+    fl = [x for x in leaves if jnp.issubdtype(jnp.result_type(x), jnp.floating)]
+    if not fl:
+        return carry
+    s = 0.0 * sum(jnp.sum(jnp.where(jnp.isfinite(x), x, 0.0)) for x in fl)
+
+    def seed(x):
+        dt = jnp.result_type(x)
+        if jnp.issubdtype(dt, jnp.floating):
+            return x + s.astype(dt)
+        if dt == jnp.bool_:
+            return x | (s != 0.0)
+        return x + (s != 0.0).astype(dt)
+
+    return jax.tree_util.tree_unflatten(tree, [seed(x) for x in leaves])
