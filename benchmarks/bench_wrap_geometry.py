@@ -38,6 +38,7 @@ from musculax.kinematics import forward_kinematics  # noqa: E402
 from musculax.paths import path_points  # noqa: E402
 from musculax.paths import wrapped as pw  # noqa: E402
 from musculax.wrapping import muscle_path as new_mp  # noqa: E402
+from musculax.wrapping.geometry import QUADRANTS  # noqa: E402
 from wrap_legacy import muscle_path as old_mp  # noqa: E402
 
 IMPLS = {"old": old_mp.wrapped_geometry, "new": new_mp.wrapped_geometry}
@@ -120,13 +121,24 @@ def measure(fn, one, batch, repeats, batched=True):
     return dict(compile=t_c, hlo=hlo, call=t1, batch=tb, batch_compile=t_cb), res
 
 
+def static_quadrant_groups(model):
+    """The model's wrap groups split by each slot's quadrant name (the frozen code takes them static)."""
+    name = {v: k for k, v in QUADRANTS.items() if not k.startswith("+")}
+    out = {}
+    for kinds, _, md, ix in pw._groups(model):
+        for i in np.asarray(ix):
+            q = tuple(name[tuple(int(v) for v in model.wrap_quadrant[i, w])] for w in range(len(kinds)))
+            out.setdefault((kinds, q, md), []).append(int(i))
+    return [(k, q, md, np.asarray(ix)) for (k, q, md), ix in out.items()]
+
+
 def groups(models_dir, only):
     out = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name in ("arm26", "Rajagopal2016"):
             model = mx.load_osim(Path(models_dir) / f"{name}.osim")
-            for kinds, quads, md, ix in pw._groups(model):
+            for kinds, quads, md, ix in static_quadrant_groups(model):
                 ix = np.asarray(ix)
                 label = f"{name} {'+'.join(kinds)} {'/'.join(quads)} ({', '.join(model.muscle_names[i] for i in ix[:3])}" \
                         f"{', …' if len(ix) > 3 else ''}; {len(ix)})"

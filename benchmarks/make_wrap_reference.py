@@ -26,6 +26,7 @@ from musculax.kinematics import forward_kinematics  # noqa: E402
 from musculax.paths import path_points  # noqa: E402
 from musculax.paths import wrapped as pw  # noqa: E402
 from musculax.wrapping.geometry import midpoint_fractions  # noqa: E402
+from bench_wrap_geometry import static_quadrant_groups  # noqa: E402
 from wrap_legacy.muscle_path import wrapped_geometry  # noqa: E402
 
 #: (model, first muscle of the group, states, muscles kept): several wraps (TRIlong, gas), ellipsoids,
@@ -37,7 +38,7 @@ K = 5
 
 
 def group_case(model, first, n_states, n_keep, seed):
-    for kinds, quads, _, ix in pw._groups(model):
+    for kinds, quads, _, ix in static_quadrant_groups(model):
         ix = np.asarray(ix)
         if model.muscle_names[ix[0]] == first:
             break

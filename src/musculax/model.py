@@ -25,6 +25,7 @@ from .errors import ModelError
 from .joints import functions as _fn
 from .paths import muscle_lengths_and_segments, path_activity_at
 from .wrapping.geometry import QUADRANTS
+from .wrapping.options import wrap_groups as _wrap_groups
 from .wrapping.options import MAX_WRAPS, OUT_OF_RANGE_POLICIES, WRAP_KINDS, WRAP_METHODS, WRAP_MODES  # noqa: F401
 
 GROUND = "ground"
@@ -297,6 +298,9 @@ class Model:
     wrap_dims: jax.Array  # (nm, W, 3) m
     wrap_range: jax.Array  # (nm, W, P) bool
     wrap_surface_id: jax.Array  # (nm, W) int
+    # (nm, W, 2) int (axis, sign) of each slot's quadrant (QUADRANTS; sign 0: "all"). Cylinders and
+    # ellipsoids read it traced, so muscles differing only by quadrant share one group (one program)
+    wrap_quadrant: jax.Array
     # learned mode: {surface kind: WrapNet} (pytrees; empty unless some muscle is learned)
     wrap_nets: dict
     # static structure
@@ -313,6 +317,7 @@ class Model:
     # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
     mass_point_method: str = _static(default="analytic")
     # Type III: ((kinds, quadrants, mode, muscle indices), …) one group per static surface variant
+    # (a quadrant None: traced from wrap_quadrant)
     # (tuples with one entry per wrap slot used) and mode (WRAP_MODES); the cylinder construction, "geodesic" (true shortest path) or "opensim"
     # (OpenSim 4.6's); the learned mode's out-of-range policy (OUT_OF_RANGE_POLICIES)
     wrap_groups: tuple = _static(default=())
@@ -741,6 +746,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     wdims = np.ones((nm, W, 3))
     wrng = np.zeros((nm, W, P), bool)
     wsid = np.zeros((nm, W), np.int32)
+    wquad = np.zeros((nm, W, 2), np.int32)
     wgroups = {}
     kinds_m, npts_m, pflags_m, inertial = [], [], [], []
     if wrap_method not in WRAP_METHODS:
@@ -867,7 +873,10 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
             wsid[mi, slot] = next((k for k, o in enumerate(seen) if o == ws), slot)
             seen.append(ws)
             kinds.append(ws.kind)
-            quads.append(ws.quadrant)
+            wquad[mi, slot] = QUADRANTS[ws.quadrant]
+            # a constrained cylinder or ellipsoid quadrant is traced (one program for all of them); "all"
+            # stays static (no side test to evaluate), and so does a sphere's (its construction branches on it)
+            quads.append(ws.quadrant if ws.kind == "sphere" or ws.quadrant == "all" else None)
         if wraps:
             wgroups.setdefault((tuple(kinds), tuple(quads), "exact"), []).append(mi)
             flags.add("wrap")
@@ -923,8 +932,9 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         wrap_dims=jnp.asarray(wdims),
         wrap_range=jnp.asarray(wrng),
         wrap_surface_id=jnp.asarray(wsid),
+        wrap_quadrant=jnp.asarray(wquad),
         wrap_nets={},
-        wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(wgroups.items())),
+        wrap_groups=_wrap_groups(wgroups),
         wrap_arc_segments=int(max([1] + [np.ceil(2.0 * wdims[i, w].max() / 1e-3) + 1
                                         for (ks, _, _), ix in wgroups.items()
                                         for w, k in enumerate(ks) if k == "ellipsoid" for i in ix])),

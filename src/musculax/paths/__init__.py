@@ -99,7 +99,7 @@ def muscle_subset(model, rows):
         tendon_slack_length=model.tendon_slack_length[ix], pennation_angle=model.pennation_angle[ix],
         wrap_body=model.wrap_body[ix][:, :W], wrap_frame=model.wrap_frame[ix][:, :W],
         wrap_dims=model.wrap_dims[ix][:, :W], wrap_range=model.wrap_range[ix][:, :W, :P],
-        wrap_surface_id=model.wrap_surface_id[ix][:, :W],
+        wrap_surface_id=model.wrap_surface_id[ix][:, :W], wrap_quadrant=model.wrap_quadrant[ix][:, :W],
         muscle_names=tuple(model.muscle_names[i] for i in rows),
         muscle_kinds=tuple(model.muscle_kinds[i] for i in rows),
         muscle_points=tuple(model.muscle_points[i] for i in rows),

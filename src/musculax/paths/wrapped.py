@@ -42,7 +42,7 @@ from ..errors import ModelError
 from .points import PointSet, body_points
 from ..wrapping import network as _net
 from ..wrapping.geometry import midpoint_fractions
-from ..wrapping.options import OUT_OF_RANGE_POLICIES, WRAP_MODES
+from ..wrapping.options import OUT_OF_RANGE_POLICIES, WRAP_MODES, wrap_groups
 from ..wrapping.muscle_path import _frame, wrapped_geometry
 
 
@@ -64,13 +64,16 @@ def _inputs(model, pts, ix, W):
 
 
 def _geometry(model, kinds, quads, ix):
-    """``g(Y, mask, in_range, dims, sid, alpha)`` of :func:`wrapped_geometry` for a group, with its sizes."""
+    """``g(Y, mask, in_range, dims, (sid, quadrant), alpha)`` of :func:`wrapped_geometry` for a group, with
+    its sizes and ``(surface ids, traced quadrants)`` (both per muscle: vmapped with the points)."""
     W = len(kinds)
 
-    def g(Y, m, r, d, sid, a):
-        return wrapped_geometry(kinds, quads, model.wrap_method, Y, m, r, d, sid, a, model.wrap_arc_segments)
+    def g(Y, m, r, d, sq, a):
+        sid, quad = sq
+        return wrapped_geometry(kinds, quads, model.wrap_method, Y, m, r, d, sid, a, model.wrap_arc_segments,
+                                quad_ints=quad)
 
-    return g, model.wrap_dims[ix, :W], model.wrap_surface_id[ix, :W]
+    return g, model.wrap_dims[ix, :W], (model.wrap_surface_id[ix, :W], model.wrap_quadrant[ix, :W])
 
 
 def _along_q(f, Y, JY):
@@ -427,7 +430,7 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
                 if len(kinds) > 1:
                     raise ModelError(f"muscle {names[i]!r}: the learned wrap mode handles one wrap per muscle, "
                                      f"this one has {len(kinds)} ({', '.join(kinds)}); use mode 'exact'")
-                kind, quad = kinds[0], quads[0]
+                kind = kinds[0]
                 if kind not in nets:
                     if networks is not None and kind in networks:
                         nets[kind] = networks[kind]
@@ -435,14 +438,16 @@ def set_wrap_mode(model, mode: str = "learned", muscles=None, *, networks=None, 
                         nets[kind] = _net.load_pretrained(kind)
                     else:
                         raise ModelError(f"muscle {names[i]!r}: no learned network for a {kind} (use mode 'exact')")
-                if quad != "all":
+                if int(model.wrap_quadrant[i, 0, 1]) != 0:
+                    ax, sg = (int(v) for v in model.wrap_quadrant[i, 0])
+                    quad = ("-" if sg < 0 else "+") + "xyz"[ax]
                     raise ModelError(f"muscle {names[i]!r}: the wrapping networks are trained without a quadrant "
                                      f"constraint, this {kind} has quadrant {quad!r}; use mode 'exact'")
                 _check_learnable(names[i], kind, nets[kind], mask[i], alpha[i], wmass[i])
             groups.setdefault((kinds, quads, new), []).append(int(i))
     if networks:
         nets.update(networks)
-    return dataclasses.replace(model, wrap_groups=tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(groups.items())),
+    return dataclasses.replace(model, wrap_groups=wrap_groups(groups),
                                wrap_nets=nets, wrap_out_of_range=out_of_range)
 
 

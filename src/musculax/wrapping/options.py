@@ -9,3 +9,10 @@ WRAP_METHODS = ("geodesic", "opensim")
 WRAP_MODES = ("exact", "learned")
 #: what the learned mode does with inputs outside a network's training box (supplement §3)
 OUT_OF_RANGE_POLICIES = ("warn", "fallback", "ignore")
+
+
+def wrap_groups(groups: dict) -> tuple:
+    """``((kinds, quadrants, mode, muscle indices), …)`` from ``{(kinds, quadrants, mode): [indices]}``, in a
+    fixed order (a quadrant None, traced, sorts first)."""
+    key = lambda kv: (kv[0][0], tuple("" if q is None else q for q in kv[0][1]), kv[0][2])  # noqa: E731
+    return tuple((k, q, md, tuple(ix)) for (k, q, md), ix in sorted(groups.items(), key=key))
