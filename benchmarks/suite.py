@@ -140,9 +140,17 @@ def part_fd(cfg):
     import musculax as mx
     from musculax.pipeline import forward
 
-    rows = []
+    rows = list(cfg.get("partial", {}).get("fd", []))    # rows of a stopped run (--resume)
+    for r in rows:
+        if r["mass"] == "none":
+            osim_us[r["model"]] = r["opensim_us"]
     for name in cfg["models"]:
         for mass in cfg["masses"]:
+            if any(r["model"] == name and r["mass"] == mass for r in rows):
+                continue
+            if (name, mass) in cfg.get("fd_skip", ()):
+                rows.append(dict(model=name, mass=mass, note=cfg["fd_skip"][(name, mass)]))
+                continue
             model = _load(name, mass)
             q, qd = _states(model, cfg["batch"])
             tau = np.zeros_like(q)
@@ -168,6 +176,7 @@ def part_fd(cfg):
             row["ratio_single"] = row["opensim_us"] / row["single_us"]
             rows.append(row)
             print("fd", {k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+            cfg.get("checkpoint", lambda *_: None)("fd", rows)
     return rows
 
 
@@ -434,14 +443,17 @@ PARTS = {"fd": part_fd, "paths": part_paths, "rk4": part_rk4, "grad": part_grad,
 FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), masses=("none", "physiological"), batch=1000, repeats=7, opensim_states=200,
             path_models=("arm26", "Rajagopal2016"), path_batch=1000, moment_arm_states=5,
             rk4_models=("example_arm", "example_arm_massless", "leg6dof9musc:none", "leg6dof9musc:physiological",
-                        "Rajagopal2016:none", "Rajagopal2016:physiological"), rk4_steps=500,
+                        "Rajagopal2016:none"), rk4_steps=500,
+            # Rajagopal2016 with muscle mass on its 42 wrapped muscles: its batched forward dynamics did not
+            # compile in 30 min (arm26's took 5 min), so neither it nor its RK4 step is run
+            fd_skip={("Rajagopal2016", "physiological"): "not run: compile > 30 min (wrapped mass points, exact mode)"},
             # the previous version's Rajagopal2016 RK4 step does not compile in 30 min (issue 10: 4.6 ms
             # massless, measured then by hand), so it is not rerun
             rk4_baseline_models=("example_arm", "example_arm_massless", "leg6dof9musc:none",
                                  "leg6dof9musc:physiological"),
             grad_steps=500, grad_inertial=True, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256,
             f32_steps=1000, f32_models=("example arm", "leg6dof9musc"),
-            compile_models=("arm26", "Rajagopal2016"), compile_timeout=900)
+            compile_models=("arm26", "Rajagopal2016"), compile_timeout=600)
 SMOKE = dict(models=("leg6dof9musc",), masses=("none",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
              moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, grad_inertial=False,
              tp_batches=(4,), tp_steps=10, f32_batch=2, f32_steps=10, f32_models=("leg6dof9musc",), compile_models=(),
@@ -470,6 +482,9 @@ def report(results, meta):
                 "| model | muscle mass | nq | musculax batched (µs/state) | musculax single call (µs) | OpenSim loop (µs/state) "
                 "| ratio batched | ratio single | compile batched (s) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for r in results["fd"]:
+            if "note" in r:
+                out.append(f"| {r['model']} | {r['mass']} | | {r['note']} | | | | | |")
+                continue
             out.append(f"| {r['model']} | {r['mass']} | {r['nq']} | {_fmt(r['batched_us'], 2)} | {_fmt(r['single_us'])} | "
                        f"{_fmt(r['opensim_us'])} | {_fmt(r['ratio_batched'])}× | {_fmt(r['ratio_single'], 2)}× | "
                        f"{_fmt(r['compile_batched_s'])} |")
@@ -581,11 +596,19 @@ def main(argv=None):
         saved = json.loads(a.json.read_text())
         results = saved["results"]
         meta["load_start"] = saved["meta"].get("load_start", meta["load_start"])
+    partial = results.pop("partial", {})
+
+    def checkpoint(part, rows):   # a long run that is stopped keeps what it measured (--resume)
+        if a.json:
+            write_atomic(a.json, json.dumps({"meta": meta, "results": dict(results, partial={part: rows})},
+                                            indent=1, default=str))
+
+    cfg.update(partial=partial, checkpoint=checkpoint)
     for name in (a.only or PARTS):
         if name in results:
             continue
         results[name] = PARTS[name](cfg)
-        if a.json:   # after every part: a long run that is stopped keeps what it measured (--resume)
+        if a.json:
             write_atomic(a.json, json.dumps({"meta": meta, "results": results}, indent=1, default=str))
     meta["load_end"] = f"{os.getloadavg()[0]:.1f}"
     text = report(results, meta)

@@ -19,6 +19,7 @@ from ..pipeline import fwd_acceleration, fwd_actuation, fwd_position, fwd_veloci
 from ..kinematics import _batch, kinematics_position
 from ..paths import path_lengths
 from . import assembly
+from ..packing import model_function
 
 
 def dynamics_terms(model, q, qd):
@@ -27,26 +28,26 @@ def dynamics_terms(model, q, qd):
     return d.M, d.bias
 
 
-@jax.jit
+@model_function
 def mass_matrix(model, q):
     """Joint-space mass matrix including muscle mass, (…, nq, nq) kg·m² / kg."""
     return _batch(lambda qq: fwd_position(model, make_data(model, qq)).M, q, model=model)
 
 
-@jax.jit
+@model_function
 def bias_force(model, q, qd):
     """Right-hand side without controls or external forces, (…, nq): Coriolis,
     centrifugal, gravity (bodies and mass points), damping and stiffness."""
     return _batch(lambda a, b: dynamics_terms(model, a, b)[1], q, qd, model=model)
 
 
-@jax.jit
+@model_function
 def forward_dynamics(model, q, qd, tau):
     """Accelerations q̈ (…, nq) under generalized forces ``tau`` (…, nq) (controls + external)."""
     return _batch(lambda a, b, t: forward(model, a, b, t).qdd, q, qd, jnp.broadcast_to(tau, jnp.shape(q)), model=model)
 
 
-@jax.jit
+@model_function
 def inverse_dynamics(model, q, qd, qdd):
     """Generalized forces ``τ = M q̈ − f`` (…, nq) that produce ``qdd``, muscle mass included."""
 
@@ -57,13 +58,13 @@ def inverse_dynamics(model, q, qd, qdd):
     return _batch(one, q, qd, qdd, model=model)
 
 
-@jax.jit
+@model_function
 def kinetic_energy(model, q, qd):
     """``T = ½ q̇ᵀ M q̇`` (…,) J, bodies and muscle mass points (position stage only)."""
     return _batch(lambda a, b: 0.5 * b @ fwd_position(model, make_data(model, a)).M @ b, q, qd, model=model)
 
 
-@jax.jit
+@model_function
 def potential_energy(model, q):
     """Gravity (bodies and the inertial muscles' mass points) plus coordinate springs, (…,) J."""
 
@@ -78,13 +79,13 @@ def potential_energy(model, q):
     return _batch(one, q, model=model)
 
 
-@jax.jit
+@model_function
 def total_energy(model, q, qd):
     """``T + V`` (…,) J."""
     return kinetic_energy(model, q, qd) + potential_energy(model, q)
 
 
-@jax.jit
+@model_function
 def muscle_generalized_forces(model, q, tension):
     """Generalized forces ``τ = −J_Lqᵀ T`` (…, nq) of tendon tensions ``tension`` (…, nm) N (METHOD §6)."""
 

@@ -18,6 +18,7 @@ import numpy as np
 from .. import spatial
 from ..joints import joint_bias, joint_transform
 from ..joints.functions import evaluate_position, evaluate_rates
+from ..packing import model_function
 
 
 @jax.tree_util.register_dataclass
@@ -206,7 +207,7 @@ def forward_kinematics(model, q, qd=None) -> Kinematics:
     return kinematics_velocity(model, kinematics_position(model, q), q, qd)
 
 
-@jax.jit
+@model_function
 def body_transforms(model, q):
     """World transforms of all bodies: ``(R, p)`` with shapes (…, nb, 3, 3), (…, nb, 3).
 

@@ -38,6 +38,7 @@ from .points import PointSet, body_points
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
 from .wrapped import wrapped_lengths, wrapped_mass_points, wrapped_points, wrapped_positions
+from ..packing import model_function
 
 MASS_POINT_METHODS = ("analytic", "autodiff")
 MUSCLE_KINDS = ("straight", "polyline", "wrapped")
@@ -303,7 +304,7 @@ def muscle_lengths_and_segments(model, q):
     return L, l
 
 
-@jax.jit
+@model_function
 def muscle_lengths(model, q):
     """Path lengths of all muscles, (…, nm) m. Accepts leading batch dimensions."""
     return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q, model=model)
@@ -314,19 +315,19 @@ def _lengths_and_jacobian(model, q):
     return path_lengths(model, kinematics_position(model, q))
 
 
-@jax.jit
+@model_function
 def length_jacobian(model, q):
     """``J_Lq = ∂L/∂q`` (…, nm, nq)."""
     return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q, model=model)
 
 
-@jax.jit
+@model_function
 def moment_arms(model, q):
     """Moment arms ``r = −∂L/∂q`` (…, nm, nq) in m (rotational) or dimensionless (translational), OpenSim's sign."""
     return -length_jacobian(model, q)
 
 
-@jax.jit
+@model_function
 def lengths_and_moment_arms(model, q):
     """``(L (…, nm) m, r = −∂L/∂q (…, nm, nq))`` in one evaluation of the paths (cheaper than calling
     :func:`muscle_lengths` and :func:`moment_arms`, which each evaluate them)."""
@@ -406,13 +407,13 @@ def mass_point_x(model, kin: Kinematics):
     return xk
 
 
-@jax.jit
+@model_function
 def closed_form_mass_points(model, q):
     """Mass-point positions (…, nm, K, 3) m by the closed form: each at arc-length fraction α_k of its path (METHOD §5.2)."""
     return _batch(lambda qq: mass_point_x(model, kinematics_position(model, qq)), q, model=model)
 
 
-@jax.jit
+@model_function
 def mass_point_positions(model, q):
     """World positions of every muscle's mass points, (…, nm, K, 3) m.
 

@@ -1,0 +1,94 @@
+"""Cheap calls of jitted model functions: a concrete model travels as a few packed buffers.
+
+A jitted call pays a fixed host cost for every array argument it uses. A model has ~50 array
+leaves, and on arm26 that cost was most of a ``forward_dynamics`` call (measured: ~245 µs with the
+model as an argument, ~75 µs with the same program closed over the model; issue 10 item 5). So
+:func:`model_function` packs a concrete model once, into one flat buffer per dtype (cached on the
+model object: models are immutable), and its compiled program slices the fields back out at
+static offsets. Programs are still compiled once per model *structure* (the offsets, shapes and
+tree are the static key), not per model. A model whose leaves are tracers (inside a user's
+``jit``, ``grad`` or ``vmap`` over parameters) goes through the plain jitted function unchanged, so
+derivatives with respect to model arrays are exactly what they were.
+"""
+
+from __future__ import annotations
+
+import functools
+import weakref
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Layout(NamedTuple):
+    """Static description of a packed model: its tree, and (buffer, offset, shape) per leaf."""
+
+    treedef: object
+    dtypes: tuple      # one per buffer
+    slots: tuple       # ((buffer, offset, shape), …) per leaf
+
+
+_PACKED: dict = {}     # id(model) -> (weakref to the model, buffers, layout)
+
+
+def pack(model):
+    """``(buffers, layout)`` of a concrete model (cached per model object), or ``None`` if any leaf is traced."""
+    hit = _PACKED.get(id(model))
+    if hit is not None and hit[0]() is model:
+        return hit[1], hit[2]
+    leaves, treedef = jax.tree_util.tree_flatten(model)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    arrays = [np.asarray(x) for x in leaves]
+    dtypes = tuple(sorted({a.dtype.str for a in arrays}))
+    chunks = {d: [] for d in dtypes}
+    sizes = dict.fromkeys(dtypes, 0)
+    slots = []
+    for a in arrays:
+        d = a.dtype.str
+        slots.append((dtypes.index(d), sizes[d], a.shape))
+        chunks[d].append(a.reshape(-1))
+        sizes[d] += a.size
+    bufs = tuple(jnp.asarray(np.concatenate(chunks[d]) if chunks[d] else np.zeros(0, d)) for d in dtypes)
+    layout = Layout(treedef, dtypes, tuple(slots))
+    try:
+        ref = weakref.ref(model, lambda _, k=id(model): _PACKED.pop(k, None))
+    except TypeError:          # not weak-referenceable: pack per call (correct, just slower)
+        return bufs, layout
+    _PACKED[id(model)] = (ref, bufs, layout)
+    return bufs, layout
+
+
+def unpack(bufs, layout: Layout):
+    """The model from its packed buffers (inside a trace: static slices)."""
+    leaves = [jax.lax.slice_in_dim(bufs[b], o, o + int(np.prod(s, dtype=np.int64))).reshape(s)
+              for b, o, s in layout.slots]
+    return jax.tree_util.tree_unflatten(layout.treedef, leaves)
+
+
+def model_function(fn=None, *, static_argnames=()):
+    """``jax.jit`` for a function ``fn(model, *args, **static)`` whose concrete models are passed packed.
+
+    Same results, derivatives and signature as ``jax.jit(fn, static_argnames=…)``; keyword
+    arguments must be the static ones.
+    """
+    if fn is None:
+        return functools.partial(model_function, static_argnames=static_argnames)
+    static_argnames = tuple(static_argnames)
+    plain = jax.jit(fn, static_argnames=static_argnames)
+
+    @functools.partial(jax.jit, static_argnames=("layout",) + static_argnames)
+    def packed(bufs, layout, *args, **kw):
+        return fn(unpack(bufs, layout), *args, **kw)
+
+    @functools.wraps(fn)
+    def call(model, *args, **kw):
+        p = pack(model)
+        if p is None:
+            return plain(model, *args, **kw)
+        return packed(p[0], p[1], *args, **kw)
+
+    call.plain, call.packed = plain, packed
+    return call

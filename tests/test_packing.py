@@ -1,0 +1,62 @@
+"""Packed model arguments (musculax.packing, issue 10 item 5): same numbers, same derivatives, one
+program per model structure, no stale cache."""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import musculax as mx
+from musculax import packing
+
+
+def _arm():
+    return mx.models.arm(mass_points=3)   # few mass points: the same code, faster compiles
+
+
+def test_packed_calls_equal_plain_jit_bitwise():
+    model = _arm()
+    q, qd, tau = jnp.array([0.4, 0.8]), jnp.array([1.0, -2.0]), jnp.array([0.3, -0.1])
+    for fn, args in [(mx.forward_dynamics, (q, qd, tau)), (mx.lengths_and_moment_arms, (q,))]:
+        a, b = fn(model, *args), fn.plain(model, *args)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # batched states and a model traced by the caller's jit take the same numbers
+    qb = jnp.stack([q, q + 0.1])
+    np.testing.assert_array_equal(np.asarray(mx.forward_dynamics(model, qb, qb, qb)[1]),
+                                  np.asarray(mx.forward_dynamics.plain(model, q + 0.1, q + 0.1, q + 0.1)))
+    traced = jax.jit(lambda m: mx.forward_dynamics(m, q, qd, tau))(model)
+    np.testing.assert_array_equal(np.asarray(traced), np.asarray(mx.forward_dynamics.plain(model, q, qd, tau)))
+
+
+def test_derivatives_with_respect_to_model_arrays_are_unchanged():
+    model = _arm()
+    q, qd, tau = jnp.array([0.4, 0.8]), jnp.array([1.0, -2.0]), jnp.zeros(2)
+    loss = lambda m: jnp.sum(mx.forward_dynamics(m, q, qd, tau) ** 2)  # noqa: E731
+    g = jax.grad(loss, allow_int=True)(model)
+    h = 1e-6
+    bump = lambda s: dataclasses.replace(model, body_mass=model.body_mass.at[1].add(s))  # noqa: E731
+    fd = (loss(bump(h)) - loss(bump(-h))) / (2 * h)
+    # central difference, h = 1e-6 kg: truncation ~h² and rounding ~1e-16/h relative, so 1e-7
+    assert abs(float(g.body_mass[1]) - float(fd)) <= 1e-7 * max(1.0, abs(float(fd)))
+
+
+def test_one_program_per_structure_and_the_cache_follows_the_model():
+    a = _arm()
+    q = jnp.array([0.2, 0.5])
+    mx.mass_matrix(a, q)
+    n = mx.mass_matrix.packed._cache_size()
+    b = a.with_muscle_mass(2.0 * np.asarray(a.muscle_mass))    # same structure, other values
+    Ma, Mb = mx.mass_matrix(a, q), mx.mass_matrix(b, q)
+    assert mx.mass_matrix.packed._cache_size() == n               # no new compile
+    assert not np.allclose(np.asarray(Ma), np.asarray(Mb))        # and b's own numbers, not a's
+    np.testing.assert_array_equal(np.asarray(Mb), np.asarray(mx.mass_matrix.plain(b, q)))
+    key = id(b)
+    assert key in packing._PACKED and packing.pack(b)[0] is packing._PACKED[key][1]
+    del b
+    gc.collect()
+    assert key not in packing._PACKED
