@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import joints as _joints
+from .actuators import CoordinateActuator, build_actuators
 from .errors import ModelError
 from .joints import functions as _fn
 from .paths import muscle_lengths_and_segments, path_activity_at
@@ -299,6 +300,11 @@ class Model:
     wrap_surface_id: jax.Array  # (nm, W) int
     # learned mode: {surface kind: WrapNet} (pytrees; empty unless some muscle is learned)
     wrap_nets: dict
+    # actuators (musculax.actuators): the Hill-type muscles of the muscles with a force model
+    # (a muscles.MuscleSet over ``actuated_muscles``, None when there are none) and the coordinate
+    # actuators (a CoordinateActuators record, None when there are none)
+    muscles: object
+    coordinate_actuators: object
     # static structure
     body_names: tuple = _static()
     coordinate_names: tuple = _static()
@@ -335,6 +341,12 @@ class Model:
     inertial: tuple = _static(default=())
     # the coordinate map is not the identity (couplers or locked coordinates)
     coupled: bool = _static(default=True)
+    # actuators in control order (OpenSim's ForceSet order), the model muscle index of each
+    # muscle-set entry, and each muscle's / coordinate actuator's slot in the controls vector
+    actuator_names: tuple = _static(default=())
+    actuated_muscles: tuple = _static(default=())
+    muscle_controls: tuple = _static(default=())
+    coordinate_actuator_controls: tuple = _static(default=())
 
     # ------------------------------------------------------------- sizes
     @property
@@ -348,6 +360,11 @@ class Model:
     @property
     def n_muscles(self) -> int:
         return len(self.muscle_names)
+
+    @property
+    def n_actuators(self) -> int:
+        """Length of the controls vector (muscles with a force model and coordinate actuators)."""
+        return len(self.actuator_names)
 
     @property
     def muscle_mass(self):
@@ -485,6 +502,8 @@ class ModelBuilder:
         self.joints: list[Joint] = []
         self.couplers: list[Coupler] = []
         self.muscles: list[Muscle] = []
+        self.coordinate_actuators: list[CoordinateActuator] = []
+        self.actuator_order: list[str] | None = None
         self.info: list = []
 
     def add_body(self, body: Body) -> "ModelBuilder":
@@ -503,9 +522,14 @@ class ModelBuilder:
         self.muscles.append(muscle)
         return self
 
+    def add_coordinate_actuator(self, actuator: CoordinateActuator) -> "ModelBuilder":
+        self.coordinate_actuators.append(actuator)
+        return self
+
     def build(self) -> Model:
         return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name,
-                           allow_degenerate_bodies=self.allow_degenerate_bodies, wrap_method=self.wrap_method)
+                           allow_degenerate_bodies=self.allow_degenerate_bodies, wrap_method=self.wrap_method,
+                           coordinate_actuators=self.coordinate_actuators, actuator_order=self.actuator_order)
 
 
 def _bodies(bodies, allow_degenerate=False):
@@ -559,10 +583,14 @@ def _joint_axes(j: Joint, coords: list[Coordinate], where):
 
 
 def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model",
-                allow_degenerate_bodies=False, wrap_method="geodesic") -> Model:
+                allow_degenerate_bodies=False, wrap_method="geodesic", coordinate_actuators=(),
+                actuator_order=None) -> Model:
     """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`).
 
     ``wrap_method``: cylinder construction of wrapped muscles ("geodesic" or "opensim").
+    ``coordinate_actuators``: :class:`~musculax.actuators.CoordinateActuator` s;
+    ``actuator_order``: actuator names in control order (default: muscles with a force model,
+    then coordinate actuators; see :mod:`musculax.actuators`).
 
     ``allow_degenerate_bodies`` accepts zero mass and positive semi-definite
     inertia (model loaders only; the caller must ensure the mass matrix stays
@@ -876,6 +904,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         pflags_m.append(tuple(sorted(pflags)))
 
     gravity = _vec(gravity, 3, "gravity")
+    act_fields, act_info = build_actuators(muscles, coordinate_actuators, all_names, actuator_order)
     try:
         move_fn = _fn.build_table(mfn if mfn else [(0.0, [])], 1)
     except ValueError as e:  # pragma: no cover - checked above per point
@@ -941,8 +970,9 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         muscle_names=tuple(muscle_names),
         levels=levels,
         parent_tuple=tuple(int(x) for x in parent),
-        info=tuple(info),
+        info=tuple(info) + tuple(act_info),
         path_flags=tuple(sorted(flags)),
+        **act_fields,
     )
     _check_paths(model)
     return model

@@ -83,6 +83,7 @@ import numpy as np
 from defusedxml import DefusedXmlException
 from defusedxml.ElementTree import DefusedXMLParser
 
+from ..actuators import CoordinateActuator
 from ..errors import ModelError
 from ..joints import TransformAxis
 from ..joints import functions as fn
@@ -161,6 +162,10 @@ class OsimDocument:
     coordinate_order: list  # CoordinateSet order, all coordinates
     not_applied: list  # human-readable lines for the warning
     notes: list  # informational lines (disabled elements and the like)
+    #: CoordinateActuators (musculax.actuators.CoordinateActuator) and the ForceSet order of the
+    #: muscles and coordinate actuators (the model's control order)
+    coordinate_actuators: list = dataclasses.field(default_factory=list)
+    actuator_order: list = dataclasses.field(default_factory=list)
 
 
 # -------------------------------------------------------------- XML reading
@@ -655,13 +660,16 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
     # ---- forces
     muscles = []
     fset = model_el.find("ForceSet/objects")
-    actuators = []
+    actuators, coordinate_actuators, actuator_order = [], [], []
     for f in (list(fset) if fset is not None else []):
         name = f.get("name") or f.tag
         applies = doc.flag(f, "appliesForce", True) and not doc.flag(f, "isDisabled", False)
         gp = f.find("GeometryPath")
         if gp is not None and f.find("max_isometric_force") is not None:
             muscles.append(_muscle(doc, f, gp, frames, coord_owner, applies))
+            actuator_order.append(name)
+        elif f.tag == "CoordinateActuator":
+            _coordinate_actuator(doc, f, coord_owner, applies, coordinate_actuators, actuator_order, notes)
         elif f.tag in _ACTUATORS:
             actuators.append(name)
         elif f.tag in _PASSIVE_FORCES or gp is not None:
@@ -720,7 +728,7 @@ def parse_osim(path, strict: bool = True) -> OsimDocument:
     if missing:
         raise doc.error(model_el.find("BodySet"), f"bodies without a joint: {', '.join(missing)}")
     return OsimDocument(doc.path, model_el.get("name", ""), version, gravity, ordered, joints, couplers, muscles,
-                        wraps, coord_order, not_applied, notes)
+                        wraps, coord_order, not_applied, notes, coordinate_actuators, actuator_order)
 
 
 def _eval_at_zero(f):
@@ -810,6 +818,25 @@ def _muscle(doc, f, gp, frames, coord_owner, applies):
         doc.number(f, "pennation_angle_at_optimal", 0.0),
         applies, params,
     )
+
+
+def _coordinate_actuator(doc, f, coord_owner, applies, out, order, notes):
+    """A CoordinateActuator: an ideal generalized force ``optimal_force · u`` (OpenSim's defaults:
+    optimal_force 1, controls unbounded); appended to ``out`` and ``order`` unless disabled."""
+    name = f.get("name") or f.tag
+    if not applies:
+        notes.append(f"force {name!r} (CoordinateActuator) is disabled in the file")
+        return
+    coord = _coord_ref(doc, f, ("coordinate", "socket_coordinate"), coord_owner)
+    bounds = []
+    for tag, default in (("min_control", -math.inf), ("max_control", math.inf)):
+        t = (doc.text(f, tag) or "").strip()
+        try:  # OpenSim writes the unbounded defaults as -Inf / Inf
+            bounds.append(float(t) if t else default)
+        except ValueError:
+            raise doc.error(f.find(tag), f"<{tag}> is not a number: {t!r}") from None
+    out.append(CoordinateActuator(name, coord, doc.number(f, "optimal_force", 1.0), *bounds))
+    order.append(name)
 
 
 def _leaf_value(text):
@@ -1020,6 +1047,9 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, fraction: float 
         b.add_joint(j)
     for c in d.couplers:
         b.add_coupler(c)
+    for ca in d.coordinate_actuators:
+        b.add_coordinate_actuator(ca)
+    b.actuator_order = list(d.actuator_order)
     for m in loadable:
         b.add_muscle(Muscle(
             m.name, list(m.path), mass=masses[m.name], mass_points=mass_points,
