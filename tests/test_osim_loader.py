@@ -157,8 +157,11 @@ def test_unsupported_forces_and_constraints(tmp_path):
     path = _write(tmp_path, text)
     with pytest.raises(mx.ModelError, match=r"SpringGeneralizedForce name='spring'.*would change the dynamics"):
         mx.load_osim(path)
-    with pytest.warns(mx.io.OsimWarning, match=r"(?s)spring.*SpringGeneralizedForce.*actuators not loaded.*Torq1, Torq2"):
-        mx.load_osim(path, strict=False)
+    with pytest.warns(mx.io.OsimWarning) as rec:
+        m = mx.load_osim(path, strict=False)
+    assert re.search(r"spring.*SpringGeneralizedForce", str(rec[0].message))
+    assert "Torq1" not in str(rec[0].message)  # coordinate actuators load (ideal torques), not listed
+    assert m.actuator_names == ("Torq1", "Torq2")
     weld = '<WeldConstraint name="w"><socket_frame1>/ground</socket_frame1><socket_frame2>/bodyset/rod2</socket_frame2></WeldConstraint>'
     text = PENDULUM.replace('<ConstraintSet name="constraintset">\n\t\t\t<objects />',
                             f'<ConstraintSet name="constraintset"><objects>{weld}</objects>')

@@ -61,7 +61,9 @@ from .dynamics import (  # noqa: E402
 from .dynamics.motion import inverse_dynamics_motion  # noqa: E402
 from .data import Data, make_data  # noqa: E402
 from .pipeline import forward, fwd_acceleration, fwd_actuation, fwd_position, fwd_velocity  # noqa: E402
-from .integrators import State, Trajectory, derivative, simulate  # noqa: E402
+from .integrators import State, Trajectory, derivative, initial_state, simulate  # noqa: E402
+from .integrators.controls import ControlWarning  # noqa: E402
+from .actuators import CoordinateActuator  # noqa: E402
 from . import batch  # noqa: E402
 from .batch import simulate_batch  # noqa: E402
 from .cache import enable_compilation_cache  # noqa: E402
@@ -72,7 +74,7 @@ from .io import load_osim  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "Data", "batch", "derivative", "enable_compilation_cache", "forward", "fwd_acceleration", "fwd_actuation",
+    "ControlWarning", "CoordinateActuator", "Data", "batch", "derivative", "initial_state", "enable_compilation_cache", "forward", "fwd_acceleration", "fwd_actuation",
     "fwd_position", "fwd_velocity", "make_data", "simulate_batch",
     "Body", "ConditionalPathPoint", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "MovingPathPoint", "Multiplier", "Muscle",

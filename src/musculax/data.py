@@ -22,7 +22,11 @@ class Data:
     """State, inputs and stage outputs of one evaluation (nq coordinates, nm muscles).
 
     Inputs: ``q`` (nq,) rad/m; ``qd`` (nq,) rad/s, m/s (``None`` for position-only use);
-    ``tau`` (nq,) applied generalized forces (controls, external), N·m or N.
+    ``tau`` (nq,) applied generalized forces (external), N·m or N; the muscle state
+    ``activation`` (na,) and ``fiber`` (ne,) (``model.muscles``: na muscles with a force model,
+    ne fibre states; ``None``: muscles exert no force); ``controls`` (n_act,) in
+    ``model.actuator_names`` order (muscle excitations, coordinate-actuator controls; ``None``:
+    all zero).
 
     Position stage (:func:`~musculax.pipeline.fwd_position`): ``kin`` the kinematics record
     (transforms, ``J_mq``); ``inertia`` a tuple of PointSets, one per inertial muscle group
@@ -36,8 +40,12 @@ class Data:
     ``bias`` (nq,) the right-hand side without applied forces: Coriolis, centrifugal,
     gravity (bodies and mass points), coordinate damping and stiffness.
 
-    Actuation stage (:func:`~musculax.pipeline.fwd_actuation`): ``actuation`` (nq,) the
-    actuators' generalized forces (``−J_Lqᵀ T`` once muscles pull; zero today).
+    Actuation stage (:func:`~musculax.pipeline.fwd_actuation`): ``excitation`` (na,) the
+    muscles' excitations (controls clipped to [0, 1]); ``muscle`` the force models'
+    :class:`~musculax.muscles.MuscleOutput` (na,) arrays, ``tendon_force`` (na,) N its tension
+    ``T``; ``activation_dot`` (na,) 1/s and ``fiber_dot`` (ne,) the muscle state's derivatives;
+    ``actuation`` (nq,) the actuators' generalized forces ``−J_Lqᵀ T + Σ optimal_force·u``
+    (METHOD §6).
 
     Acceleration stage (:func:`~musculax.pipeline.fwd_acceleration`): ``qdd`` (nq,).
     """
@@ -54,10 +62,19 @@ class Data:
     bias: jax.Array | None = None
     actuation: jax.Array | None = None
     qdd: jax.Array | None = None
+    activation: jax.Array | None = None
+    fiber: jax.Array | None = None
+    controls: jax.Array | None = None
+    excitation: jax.Array | None = None
+    muscle: object = None
+    tendon_force: jax.Array | None = None
+    activation_dot: jax.Array | None = None
+    fiber_dot: jax.Array | None = None
 
 
-def make_data(model, q, qd=None, tau=None) -> Data:
+def make_data(model, q, qd=None, tau=None, activation=None, fiber=None, controls=None) -> Data:
     """A :class:`Data` holding the inputs (cast to the model's float type), nothing computed yet."""
     dt = model.body_mass.dtype
     cast = lambda x: None if x is None else jnp.asarray(x, dt)  # noqa: E731
-    return Data(q=cast(q), qd=cast(qd), tau=cast(tau))
+    return Data(q=cast(q), qd=cast(qd), tau=cast(tau), activation=cast(activation), fiber=cast(fiber),
+                controls=cast(controls))

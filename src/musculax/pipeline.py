@@ -6,7 +6,9 @@ Each stage is a pure function ``(model, data) → data`` that fills its fields o
 * :func:`fwd_position`: kinematics (transforms, ``J_mq``), the inertial muscles' mass-point
   Jacobians, the mass matrix, and the musculotendon lengths and ``J_Lq`` when asked for;
 * :func:`fwd_velocity`: twists and ``J̇_mq q̇``, the mass points' ``J̇ q̇``, ``L̇``, the bias force;
-* :func:`fwd_actuation`: the actuators' generalized forces (an empty slot until muscles pull);
+* :func:`fwd_actuation`: the muscles' tendon forces and state derivatives from the lengths, ``J_Lq``
+  and ``L̇`` of the stages before (no path is evaluated again), and the actuators' generalized
+  forces ``−J_Lqᵀ T`` plus the coordinate actuators' (METHOD §6);
 * :func:`fwd_acceleration`: ``q̈`` by a Cholesky solve.
 
 :func:`forward` runs all four. The public functions of :mod:`musculax.dynamics` are thin readers
@@ -20,9 +22,12 @@ import dataclasses
 
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
+import numpy as np
 
+from . import muscles
 from .data import Data, make_data
 from .dynamics import assembly
+from .errors import ModelError
 from .kinematics import kinematics_position, kinematics_velocity
 from .paths import path_lengths
 
@@ -52,9 +57,63 @@ def fwd_velocity(model, d: Data) -> Data:
     return dataclasses.replace(d, qd=qd, kin=kin, inertia=inertia, bias=f, lengthening=Ld)
 
 
+def muscles_active(model, d: Data) -> bool:
+    """Whether the muscles pull in this evaluation: the model has a muscle set and ``d`` its state."""
+    return model.muscles is not None and d.activation is not None
+
+
+def _actuated(model, x):
+    """Rows of ``x`` (nm, …) of the muscles in ``model.muscles`` (a static gather, skipped when all are)."""
+    idx = model.actuated_muscles
+    return x if idx == tuple(range(model.n_muscles)) else x[np.asarray(idx)]
+
+
+def muscle_excitation(model, controls):
+    """The muscles' excitations (na,): their controls (``model.muscle_controls`` slots of
+    ``controls`` (n_act,)) clipped to [0, 1]; zero without controls."""
+    na = model.muscles.n
+    if controls is None:
+        return jnp.zeros((na,), model.body_mass.dtype)
+    return jnp.clip(controls[np.asarray(model.muscle_controls, np.int32)], 0.0, 1.0)
+
+
 def fwd_actuation(model, d: Data) -> Data:
-    """Actuation stage: the actuators' generalized forces. No actuators pull yet (zero)."""
-    return dataclasses.replace(d, actuation=jnp.zeros_like(d.q))
+    """Actuation stage (METHOD §6): muscle forces and state derivatives, actuator generalized forces.
+
+    With a muscle set and a muscle state in ``d`` (``activation`` (na,), ``fiber`` (ne,)), the
+    force models (:func:`musculax.muscles.actuation`, one vmapped call per model group) turn the
+    activation, fibre state, ``L`` and ``L̇`` (read from the position and velocity stages, which
+    must have run with ``lengths=True``) into the tension ``T`` (na,) N and the fibre-state
+    derivative; the activation dynamics give ``ȧ`` from the excitations. The muscle shortens
+    its path, so its generalized force is ``τ = −J_Lqᵀ T`` with ``J_Lq = ∂L/∂q`` (the moment
+    arms are ``−J_Lq``). Coordinate actuators add ``optimal_force · u`` on their coordinate,
+    through ``∂q_all/∂q`` when coordinates are coupled. Without a muscle state the muscles exert
+    no force (the skeleton-only program), without controls every control is 0.
+    """
+    tau = jnp.zeros_like(d.q)
+    fields = {}
+    if muscles_active(model, d):
+        if d.length is None or d.lengthening is None:
+            raise ModelError("the actuation stage needs the muscle lengths: run fwd_position(..., lengths=True) "
+                             "and fwd_velocity first")
+        ms = model.muscles
+        fiber = d.fiber if d.fiber is not None else jnp.zeros((0,), d.q.dtype)
+        if fiber.shape != (ms.n_state,) or d.activation.shape != (ms.n,):
+            raise ModelError(f"muscle state needs activation ({ms.n},) and fiber ({ms.n_state},), got "
+                             f"{d.activation.shape} and {fiber.shape}")
+        u = muscle_excitation(model, d.controls)
+        out, fdot = muscles.actuation(ms, d.activation, fiber, _actuated(model, d.length),
+                                      _actuated(model, d.lengthening), excitation=u)
+        adot = muscles.activation_derivative(ms, d.activation, u)
+        tau = tau - _actuated(model, d.length_jac).T @ out.tendon_force
+        fields = dict(excitation=u, muscle=out, tendon_force=out.tendon_force, activation_dot=adot,
+                      fiber_dot=fdot, fiber=fiber)
+    cas = model.coordinate_actuators
+    if cas is not None and d.controls is not None:
+        f = cas.optimal_force * d.controls[np.asarray(model.coordinate_actuator_controls, np.int32)]
+        tau = tau + (d.kin.jac_all[cas.coordinate].T @ f if model.coupled else
+                     jnp.zeros_like(tau).at[cas.coordinate].add(f))
+    return dataclasses.replace(d, actuation=tau, **fields)
 
 
 #: systems up to this size are solved by an unrolled Cholesky factorisation (elementwise operations XLA
@@ -94,9 +153,12 @@ def fwd_acceleration(model, d: Data) -> Data:
     return dataclasses.replace(d, qdd=solve_spd(d.M, rhs))
 
 
-def forward(model, q, qd, tau=None, lengths: bool = False) -> Data:
-    """All four stages at one state (unbatched: ``q``, ``qd``, ``tau`` (nq,)); returns the filled
-    :class:`~musculax.data.Data`. Wrap it in ``jax.jit`` (``jax.jit(forward)(model, q, qd)``); the
-    public functions of :mod:`musculax.dynamics` are jitted readers of it."""
-    d = fwd_position(model, make_data(model, q, qd, tau), lengths)
+def forward(model, q, qd, tau=None, lengths: bool = False, activation=None, fiber=None, controls=None) -> Data:
+    """All four stages at one state (unbatched: ``q``, ``qd``, ``tau`` (nq,); muscle state
+    ``activation`` (na,), ``fiber`` (ne,); ``controls`` (n_act,)); returns the filled
+    :class:`~musculax.data.Data`. The lengths are computed whenever the muscles pull. Wrap it in
+    ``jax.jit`` (``jax.jit(forward)(model, q, qd)``); the public functions of
+    :mod:`musculax.dynamics` are jitted readers of it."""
+    d = make_data(model, q, qd, tau, activation, fiber, controls)
+    d = fwd_position(model, d, lengths or muscles_active(model, d))
     return fwd_acceleration(model, fwd_actuation(model, fwd_velocity(model, d)))

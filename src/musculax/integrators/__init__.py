@@ -1,16 +1,19 @@
 """Fixed-step time integration with ``jax.lax.scan`` (METHOD §7).
 
-Every integrator is written once against :func:`derivative` ``(model, state, tau, t) → ṡ``
+Every integrator is written once against :func:`derivative` ``(model, state, tau, t, controls) → ṡ``
 (a :class:`State` of time derivatives), so explicit and, later, implicit steps share one
 interface:
 
 * ``semi_implicit_euler``: q̇ ← q̇ + h q̈(q, q̇); q ← q + h q̇ (symplectic Euler, order 1);
 * ``rk4``: classical fourth-order Runge–Kutta on the first-order system.
 
-The control ``tau`` is a function ``tau(t, q, qd) -> (nq,)``, an array (nq,) held constant,
-an array (n_steps, nq) held over each step, or ``None``. :func:`simulate` accepts leading batch
-dimensions on the initial state (shared controls); :mod:`musculax.batch` runs batches of
-states, controls and model parameters sharded over devices.
+The state is ``(q, q̇, activation, fibre state)`` (:class:`State`; the muscle entries ``None``
+for models without muscles or when the muscles are off). The applied generalized force ``tau``
+is a function ``tau(t, q, qd) -> (nq,)``, an array (nq,) held constant, an array (n_steps, nq)
+held over each step, or ``None``; the actuators' ``controls`` (excitations, coordinate-actuator
+controls) are described in :mod:`.controls`. :func:`initial_state` starts like OpenSim's forward
+tool. :func:`simulate` accepts leading batch dimensions on the initial state (shared controls);
+:mod:`musculax.batch` runs batches of states, torques and model parameters sharded over devices.
 """
 
 from __future__ import annotations
@@ -21,91 +24,162 @@ from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ..pipeline import forward
+from ..data import Data
+from ..errors import ModelError
+from ..kinematics import kinematics_position
+from ..muscles import default_activation, equilibrate
+from ..paths import path_lengths
+from ..pipeline import forward, fwd_actuation, fwd_position, fwd_velocity, make_data
+from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401  (ControlWarning re-exported)
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class State:
-    """Simulation state: coordinates ``q`` (…, nq) and speeds ``qd`` (…, nq)."""
+    """Simulation state (METHOD §7): coordinates ``q`` (…, nq) rad/m and speeds ``qd`` (…, nq);
+    the muscles' ``activation`` (…, na) and fibre state ``fiber`` (…, ne) (``model.muscles``:
+    fibre lengths in m for elastic Thelen/Millard muscles, DeGroote's normalized tendon force;
+    (…, 0) when every tendon is rigid). ``activation=None``: the muscles exert no force (the
+    skeleton-only dynamics, e.g. for models without a muscle set); :func:`initial_state` builds
+    a full state."""
 
     q: jax.Array
     qd: jax.Array
+    activation: jax.Array | None = None
+    fiber: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Trajectory:
-    """A simulated trajectory: ``t`` (n+1,) s, ``q`` and ``qd`` (…, n+1, nq), initial state first."""
+    """A simulated trajectory: ``t`` (n+1,) s, ``q`` and ``qd`` (…, n+1, nq), initial state first;
+    with muscles, ``activation`` (…, n+1, na), ``fiber`` (…, n+1, ne) and ``tendon_force``
+    (…, n+1, na) N at every state (``None`` otherwise)."""
 
     t: jax.Array
     q: jax.Array
     qd: jax.Array
+    activation: jax.Array | None = None
+    fiber: jax.Array | None = None
+    tendon_force: jax.Array | None = None
 
 
-def derivative(model, state: State, tau, t=0.0) -> State:
-    """Time derivative ``(q̇, q̈)`` of the state under generalized forces ``tau`` (nq,) (unbatched)."""
-    return State(state.qd, forward(model, state.q, state.qd, tau).qdd)
+def derivative(model, state: State, tau=None, t=0.0, controls=None) -> State:
+    """Time derivative of the state (unbatched): ``(q̇, q̈, ȧ, ṡ)`` under generalized forces
+    ``tau`` (nq,) and actuator controls ``controls`` (n_act,) (``None``: zero). The muscle
+    entries are ``None`` when ``state.activation`` is (no muscle state)."""
+    d = forward(model, state.q, state.qd, tau, activation=state.activation, fiber=state.fiber, controls=controls)
+    if state.activation is None:
+        return State(state.qd, d.qdd)
+    return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot)
 
 
 def _axpy(a, x: State, y: State) -> State:
     return jax.tree_util.tree_map(lambda u, v: v + a * u, x, y)
 
 
-def semi_implicit_euler_step(model, t, state: State, tau: Callable, dt) -> State:
-    """One symplectic-Euler step; ``tau`` is a callable of ``(t, q, qd)``."""
-    qdd = derivative(model, state, tau(t, state.q, state.qd), t).qd
-    qd1 = state.qd + dt * qdd
-    return State(state.q + dt * qd1, qd1)
+def semi_implicit_euler_step(model, t, state: State, inputs: Callable, dt) -> State:
+    """One symplectic-Euler step: ``q̇ ← q̇ + h q̈``, ``q ← q + h q̇`` (new speed), muscle states by
+    explicit Euler; ``inputs(t, state) -> (tau, controls)``."""
+    tau, u = inputs(t, state)
+    k = derivative(model, state, tau, t, u)
+    qd1 = state.qd + dt * k.qd
+    step = lambda x, v: None if x is None else x + dt * v  # noqa: E731
+    return State(state.q + dt * qd1, qd1, step(state.activation, k.activation), step(state.fiber, k.fiber))
 
 
-def rk4_step(model, t, state: State, tau: Callable, dt) -> State:
-    """One classical RK4 step on the first-order system; ``tau`` is a callable of ``(t, q, qd)``."""
+def rk4_step(model, t, state: State, inputs: Callable, dt) -> State:
+    """One classical RK4 step on the first-order system; ``inputs(t, state) -> (tau, controls)``.
+
+    With a muscle state the four stages run as one ``lax.scan`` body, so the (large) muscle and
+    path program is compiled once instead of four times; the arithmetic is the same.
+    """
     def f(tt, s):
-        return derivative(model, s, tau(tt, s.q, s.qd), tt)
+        tau, u = inputs(tt, s)
+        return derivative(model, s, tau, tt, u)
 
-    k1 = f(t, state)
-    k2 = f(t + dt / 2, _axpy(dt / 2, k1, state))
-    k3 = f(t + dt / 2, _axpy(dt / 2, k2, state))
-    k4 = f(t + dt, _axpy(dt, k3, state))
-    incr = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2 * b + 2 * c + d) / 6, k1, k2, k3, k4)
-    return _axpy(dt, incr, state)
+    if state.activation is None:
+        k1 = f(t, state)
+        k2 = f(t + dt / 2, _axpy(dt / 2, k1, state))
+        k3 = f(t + dt / 2, _axpy(dt / 2, k2, state))
+        k4 = f(t + dt, _axpy(dt, k3, state))
+        incr = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2 * b + 2 * c + d) / 6, k1, k2, k3, k4)
+        return _axpy(dt, incr, state)
+
+    def stage(carry, cw):
+        k, acc = carry
+        c, w = cw[0], cw[1]
+        k = f(t + c * dt, _axpy(c * dt, k, state))
+        return (k, _axpy(w, k, acc)), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, state)
+    cw = jnp.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]], state.q.dtype)
+    (_, acc), _ = jax.lax.scan(stage, (zero, zero), cw)
+    return _axpy(dt / 6, acc, state)
 
 
 STEPS = {"rk4": rk4_step, "semi_implicit_euler": semi_implicit_euler_step}
 INTEGRATORS = tuple(STEPS)
 
 
-def _rollout(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
-    """The scan of ``n_steps`` steps from one initial state (unbatched)."""
+def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, integrator, tau_fn) -> State:
+    """The scan of ``n_steps`` steps from one initial state (unbatched); the states (n+1, …)."""
     step_fn = STEPS[integrator]
 
     @jax.checkpoint  # reverse mode stores only the state per step and recomputes the step (less memory traffic)
     def step(s, k):
         t = t0 + k * dt
         if tau_fn is not None:
-            tau = tau_fn
+            tau_of = lambda tt, st: tau_fn(tt, st.q, st.qd)  # noqa: E731
         else:
             held = tau_arr[k] if tau_arr.ndim == 2 else tau_arr
-            tau = lambda *_: held  # noqa: E731
-        s = step_fn(model, t, s, tau, dt)
-        return s, (s.q, s.qd)
+            tau_of = lambda *_: held  # noqa: E731
+        s = step_fn(model, t, s, lambda tt, st: (tau_of(tt, st), ctl.at(k, tt, st)), dt)
+        return s, s
 
-    _, (qs, qds) = jax.lax.scan(step, State(q0, qd0), jnp.arange(n_steps))
-    return jnp.concatenate([q0[None], qs]), jnp.concatenate([qd0[None], qds])
+    _, states = jax.lax.scan(step, s0, jnp.arange(n_steps))
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn"))
-def _simulate(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
-    roll = lambda a, b: _rollout(model, a, b, tau_arr, dt, t0, n_steps, integrator, tau_fn)  # noqa: E731
-    lead = q0.shape[:-1]
+def _rollout(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
+    """``(q, qd)`` (n+1, nq) of the scan from ``(q0, qd0)`` without muscle state or controls."""
+    s = _rollout_states(model, State(q0, qd0), tau_arr, Controls(jnp.zeros((model.n_actuators,), q0.dtype)),
+                        dt, t0, n_steps, integrator, tau_fn)
+    return s.q, s.qd
+
+
+def tendon_forces(model, state: State, controls=None):
+    """The tension ``T`` (na,) N of every muscle with a force model at one (unbatched) state with a
+    muscle state: position-stage lengths and ``J_Lq``, ``L̇``, and the force models only (no mass
+    matrix, no bias)."""
+    kin = kinematics_position(model, state.q)
+    L, JL = path_lengths(model, kin)
+    d = Data(q=state.q, qd=state.qd, kin=kin, length=L, length_jac=JL, lengthening=JL @ state.qd,
+             activation=state.activation, fiber=state.fiber, controls=controls)
+    return fwd_actuation(model, d).tendon_force
+
+
+@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "outputs"))
+def _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs=True):
+    def roll(s):
+        states = _rollout_states(model, s, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn)
+        T = None
+        if outputs and s.activation is not None:
+            ts = t0 + dt * jnp.arange(n_steps + 1)
+            u = jax.vmap(ctl.at)(jnp.arange(n_steps + 1), ts, states)
+            T = jax.vmap(lambda st, uu: tendon_forces(model, st, uu))(states, u)
+        return states, T
+
+    lead = s0.q.shape[:-1]
     if lead:
-        q, qd = jax.vmap(roll)(q0.reshape(-1, q0.shape[-1]), qd0.reshape(-1, q0.shape[-1]))
-        q, qd = q.reshape(lead + q.shape[1:]), qd.reshape(lead + qd.shape[1:])
+        flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(lead):]), s0)
+        states, T = jax.vmap(roll)(flat)
+        states, T = jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), (states, T))
     else:
-        q, qd = roll(q0, qd0)
-    return Trajectory(t0 + dt * jnp.arange(n_steps + 1), q, qd)
+        states, T = roll(s0)
+    return Trajectory(t0 + dt * jnp.arange(n_steps + 1), states.q, states.qd, states.activation, states.fiber, T)
 
 
 def check_controls(model, tau, n_steps, dtype):
@@ -124,6 +198,40 @@ def check_run(model, integrator, n_steps):
         raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
 
 
+def initial_state(model, q=None, qd=None, activation=None) -> State:
+    """The state a simulation starts from, as OpenSim's forward tool builds it (host side, checked).
+
+    ``q`` (nq,) defaults to the coordinates' default values, ``qd`` (nq,) to zero (the default
+    speeds), ``activation`` (na,) to each muscle's ``default_activation``; elastic-tendon fibres
+    are equilibrated at that activation, path length and lengthening speed
+    (:func:`musculax.muscles.equilibrate`, OpenSim's ``equilibrateMuscles``; a state with no
+    equilibrium raises :class:`~musculax.ModelError` naming the muscles). Without a muscle set the
+    state has ``activation=None``. Unbatched.
+    """
+    dt = model.body_mass.dtype
+    q = jnp.asarray(model.q_default if q is None else q, dt)
+    qd = jnp.zeros_like(q) if qd is None else jnp.asarray(qd, dt)
+    if q.shape != (model.nq,) or qd.shape != (model.nq,):
+        raise ModelError(f"initial_state needs q and qd of shape ({model.nq},), got {q.shape} and {qd.shape}")
+    ms = model.muscles
+    if ms is None:
+        if activation is not None:
+            raise ModelError("the model has no muscles with a force model: activation must be None")
+        return State(q, qd)
+    a = default_activation(ms) if activation is None else jnp.asarray(activation, dt)
+    if a.shape != (ms.n,):
+        raise ModelError(f"activation must have shape ({ms.n},) (muscles {', '.join(ms.names)}), got {a.shape}")
+    d = _lengths(model, q, qd)
+    idx = np.asarray(model.actuated_muscles)
+    fiber = equilibrate(ms, a, d.length[idx], d.lengthening[idx])
+    return State(q, qd, a, jnp.asarray(fiber, dt))
+
+
+@jax.jit
+def _lengths(model, q, qd):
+    return fwd_velocity(model, fwd_position(model, make_data(model, q, qd), lengths=True))
+
+
 def simulate(
     model,
     state0: State,
@@ -132,18 +240,45 @@ def simulate(
     n_steps: int = 1000,
     integrator: str = "rk4",
     t0: float = 0.0,
+    *,
+    controls=None,
+    outputs: bool = True,
 ) -> Trajectory:
     """Integrate from ``state0`` for ``n_steps`` steps of ``dt`` seconds; returns a :class:`Trajectory`.
 
-    ``state0`` may carry leading batch dimensions (``q``, ``qd`` (…, nq)); all trajectories then
-    share ``tau`` and come out as (…, n+1, nq). Compiled once per model structure, ``n_steps``,
-    integrator and control function; differentiable in ``state0``, ``tau`` arrays and model
-    arrays. Batches of controls or parameters, on several devices: :mod:`musculax.batch`.
+    ``tau``: applied generalized forces (module docstring). ``controls``: the actuators'
+    controls in ``model.actuator_names`` order (muscle excitations, coordinate-actuator controls):
+    ``None`` (zero), (n_act,) constant, (n_steps, n_act) held per step, a callable
+    ``u(t, state)``, or an OpenSim controls ``.sto`` path (:mod:`.controls`). The muscles pull
+    when ``state0`` carries a muscle state (:func:`initial_state`); with ``activation=None`` they
+    exert no force. ``outputs``: also return the tendon forces at every state (one extra
+    length evaluation per state).
+
+    ``state0`` may carry leading batch dimensions (every field (…, ·)); all trajectories then
+    share the inputs and come out as (…, n+1, ·). Compiled once per model structure, ``n_steps``,
+    integrator and control function; differentiable in ``state0``, ``tau`` and ``controls``
+    arrays and model arrays. Batches of controls or parameters, on several devices:
+    :mod:`musculax.batch`.
     """
     check_run(model, integrator, n_steps)
-    q0 = jnp.asarray(state0.q, model.body_mass.dtype)
-    qd0 = jnp.asarray(state0.qd, model.body_mass.dtype)
+    dt_ = model.body_mass.dtype
+    cast = lambda x: None if x is None else jnp.asarray(x, dt_)  # noqa: E731
+    s0 = State(cast(state0.q), cast(state0.qd), cast(state0.activation), cast(state0.fiber))
+    q0, qd0 = s0.q, s0.qd
     if q0.ndim == 0 or q0.shape[-1] != model.nq or qd0.shape != q0.shape:
         raise ValueError(f"state0 needs q and qd of shape (..., {model.nq}), got {q0.shape} and {qd0.shape}")
-    tau_arr, tau_fn = check_controls(model, tau, n_steps, q0.dtype)
-    return _simulate(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn)
+    if s0.activation is not None:
+        ms = model.muscles
+        if ms is None:
+            raise ModelError("state0 carries an activation but the model has no muscles with a force model")
+        lead = q0.shape[:-1]
+        fiber = s0.fiber if s0.fiber is not None else jnp.zeros(lead + (0,), dt_)
+        if s0.activation.shape != lead + (ms.n,) or fiber.shape != lead + (ms.n_state,):
+            raise ModelError(f"state0 needs activation (..., {ms.n}) and fiber (..., {ms.n_state}), got "
+                             f"{s0.activation.shape} and {fiber.shape}")
+        s0 = dataclasses.replace(s0, fiber=fiber)
+    elif s0.fiber is not None:
+        raise ModelError("state0 has a fiber state but no activation")
+    tau_arr, tau_fn = check_controls(model, tau, n_steps, dt_)
+    ctl = prepare_controls(model, controls, n_steps, dt_)
+    return _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)
