@@ -268,9 +268,11 @@ def test_physiological_and_explicit_masses(leg_doc):
 
 
 def test_rajagopal_loads():
-    with pytest.warns(mx.io.OsimWarning, match="actuators not loaded") as rec:
+    with warnings.catch_warnings():  # all 42 wrapped muscles and all 17 coordinate actuators applied
+        warnings.simplefilter("error", mx.io.OsimWarning)
         m = mx.load_osim(MODELS / "Rajagopal2016.osim")
-    assert "wrapping not yet applied" not in str(rec[0].message)   # all 42 wrapped muscles applied
+    assert m.n_actuators == 97 and m.muscles.n == 80 and len(m.coordinate_actuator_controls) == 17
+    assert m.actuator_names[-17:][:3] == ("lumbar_ext", "lumbar_bend", "lumbar_rot")  # ForceSet order
     assert sum(len(ix) for _, _, _, ix in m.wrap_groups) == 42
     # 39 coordinates, 8 locked, 2 coupled (dependent)
     assert m.nq == 29 and m.n_muscles == 80 and "mtp_angle_r" not in m.coordinate_names  # locked

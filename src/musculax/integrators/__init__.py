@@ -26,12 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..data import Data
 from ..errors import ModelError
-from ..kinematics import kinematics_position
 from ..muscles import default_activation, equilibrate
-from ..paths import path_lengths
-from ..pipeline import forward, fwd_actuation, fwd_position, fwd_velocity, make_data
+from ..pipeline import forward, fwd_position, fwd_velocity, make_data
 from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401  (ControlWarning re-exported)
 
 
@@ -66,28 +63,61 @@ class Trajectory:
     tendon_force: jax.Array | None = None
 
 
+def _derivative(model, state: State, tau, t, controls):
+    """``(ṡ, T)``: the state derivative and the tendon forces (``None`` without a muscle state)."""
+    d = forward(model, state.q, state.qd, tau, activation=state.activation, fiber=state.fiber, controls=controls)
+    if state.activation is None:
+        return State(state.qd, d.qdd), None
+    return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot), d.tendon_force
+
+
 def derivative(model, state: State, tau=None, t=0.0, controls=None) -> State:
     """Time derivative of the state (unbatched): ``(q̇, q̈, ȧ, ṡ)`` under generalized forces
     ``tau`` (nq,) and actuator controls ``controls`` (n_act,) (``None``: zero). The muscle
     entries are ``None`` when ``state.activation`` is (no muscle state)."""
-    d = forward(model, state.q, state.qd, tau, activation=state.activation, fiber=state.fiber, controls=controls)
-    if state.activation is None:
-        return State(state.qd, d.qdd)
-    return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot)
+    return _derivative(model, state, tau, t, controls)[0]
 
 
 def _axpy(a, x: State, y: State) -> State:
     return jax.tree_util.tree_map(lambda u, v: v + a * u, x, y)
 
 
+def _euler(model, t, state: State, inputs: Callable, dt):
+    tau, u = inputs(t, state)
+    k, T = _derivative(model, state, tau, t, u)
+    qd1 = state.qd + dt * k.qd
+    step = lambda x, v: None if x is None else x + dt * v  # noqa: E731
+    return State(state.q + dt * qd1, qd1, step(state.activation, k.activation), step(state.fiber, k.fiber)), T
+
+
+def _rk4(model, t, state: State, inputs: Callable, dt):
+    def f(tt, s):
+        tau, u = inputs(tt, s)
+        return _derivative(model, s, tau, tt, u)
+
+    if state.activation is None:
+        k1, T = f(t, state)
+        k2 = f(t + dt / 2, _axpy(dt / 2, k1, state))[0]
+        k3 = f(t + dt / 2, _axpy(dt / 2, k2, state))[0]
+        k4 = f(t + dt, _axpy(dt, k3, state))[0]
+        incr = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2 * b + 2 * c + d) / 6, k1, k2, k3, k4)
+        return _axpy(dt, incr, state), T
+
+    def stage(carry, cw):
+        k, acc = carry
+        k, T = f(t + cw[0] * dt, _axpy(cw[0] * dt, k, state))
+        return (k, _axpy(cw[1], k, acc)), T
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, state)
+    cw = jnp.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]], state.q.dtype)
+    (_, acc), T = jax.lax.scan(stage, (zero, zero), cw)
+    return _axpy(dt / 6, acc, state), T[0]
+
+
 def semi_implicit_euler_step(model, t, state: State, inputs: Callable, dt) -> State:
     """One symplectic-Euler step: ``q̇ ← q̇ + h q̈``, ``q ← q + h q̇`` (new speed), muscle states by
     explicit Euler; ``inputs(t, state) -> (tau, controls)``."""
-    tau, u = inputs(t, state)
-    k = derivative(model, state, tau, t, u)
-    qd1 = state.qd + dt * k.qd
-    step = lambda x, v: None if x is None else x + dt * v  # noqa: E731
-    return State(state.q + dt * qd1, qd1, step(state.activation, k.activation), step(state.fiber, k.fiber))
+    return _euler(model, t, state, inputs, dt)[0]
 
 
 def rk4_step(model, t, state: State, inputs: Callable, dt) -> State:
@@ -96,37 +126,23 @@ def rk4_step(model, t, state: State, inputs: Callable, dt) -> State:
     With a muscle state the four stages run as one ``lax.scan`` body, so the (large) muscle and
     path program is compiled once instead of four times; the arithmetic is the same.
     """
-    def f(tt, s):
-        tau, u = inputs(tt, s)
-        return derivative(model, s, tau, tt, u)
-
-    if state.activation is None:
-        k1 = f(t, state)
-        k2 = f(t + dt / 2, _axpy(dt / 2, k1, state))
-        k3 = f(t + dt / 2, _axpy(dt / 2, k2, state))
-        k4 = f(t + dt, _axpy(dt, k3, state))
-        incr = jax.tree_util.tree_map(lambda a, b, c, d: (a + 2 * b + 2 * c + d) / 6, k1, k2, k3, k4)
-        return _axpy(dt, incr, state)
-
-    def stage(carry, cw):
-        k, acc = carry
-        c, w = cw[0], cw[1]
-        k = f(t + c * dt, _axpy(c * dt, k, state))
-        return (k, _axpy(w, k, acc)), None
-
-    zero = jax.tree_util.tree_map(jnp.zeros_like, state)
-    cw = jnp.array([[0.0, 1.0], [0.5, 2.0], [0.5, 2.0], [1.0, 1.0]], state.q.dtype)
-    (_, acc), _ = jax.lax.scan(stage, (zero, zero), cw)
-    return _axpy(dt / 6, acc, state)
+    return _rk4(model, t, state, inputs, dt)[0]
 
 
-STEPS = {"rk4": rk4_step, "semi_implicit_euler": semi_implicit_euler_step}
+STEPS = {"rk4": _rk4, "semi_implicit_euler": _euler}
 INTEGRATORS = tuple(STEPS)
 
 
-def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, integrator, tau_fn) -> State:
-    """The scan of ``n_steps`` steps from one initial state (unbatched); the states (n+1, …)."""
+def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, integrator, tau_fn, outputs=False):
+    """The scan of ``n_steps`` steps from one initial state (unbatched): the states (n+1, …) and,
+    with ``outputs`` and a muscle state, the tendon forces (n+1, na) at them (else ``None``).
+
+    The tendon force at each state comes from the step's first stage, which evaluates it anyway;
+    for the last state the scan runs one more step whose update is discarded, so no second copy
+    of the muscle program is compiled.
+    """
     step_fn = STEPS[integrator]
+    extra = int(bool(outputs) and s0.activation is not None)
 
     @jax.checkpoint  # reverse mode stores only the state per step and recomputes the step (less memory traffic)
     def step(s, k):
@@ -134,43 +150,30 @@ def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, i
         if tau_fn is not None:
             tau_of = lambda tt, st: tau_fn(tt, st.q, st.qd)  # noqa: E731
         else:
-            held = tau_arr[k] if tau_arr.ndim == 2 else tau_arr
+            held = tau_arr[jnp.minimum(k, n_steps - 1) if extra else k] if tau_arr.ndim == 2 else tau_arr
             tau_of = lambda *_: held  # noqa: E731
-        s = step_fn(model, t, s, lambda tt, st: (tau_of(tt, st), ctl.at(k, tt, st)), dt)
-        return s, s
+        s1, T = step_fn(model, t, s, lambda tt, st: (tau_of(tt, st), ctl.at(k, tt, st)), dt)
+        if extra:
+            s1 = jax.tree_util.tree_map(lambda a, b: jnp.where(k < n_steps, a, b), s1, s)
+        return s1, (s1, T if extra else None)
 
-    _, states = jax.lax.scan(step, s0, jnp.arange(n_steps))
-    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, states)
+    _, (states, T) = jax.lax.scan(step, s0, jnp.arange(n_steps + extra))
+    if extra:
+        states = jax.tree_util.tree_map(lambda x: x[:-1], states)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, states), T
 
 
 def _rollout(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
     """``(q, qd)`` (n+1, nq) of the scan from ``(q0, qd0)`` without muscle state or controls."""
-    s = _rollout_states(model, State(q0, qd0), tau_arr, Controls(jnp.zeros((model.n_actuators,), q0.dtype)),
-                        dt, t0, n_steps, integrator, tau_fn)
+    s, _ = _rollout_states(model, State(q0, qd0), tau_arr, Controls(jnp.zeros((model.n_actuators,), q0.dtype)),
+                           dt, t0, n_steps, integrator, tau_fn)
     return s.q, s.qd
-
-
-def tendon_forces(model, state: State, controls=None):
-    """The tension ``T`` (na,) N of every muscle with a force model at one (unbatched) state with a
-    muscle state: position-stage lengths and ``J_Lq``, ``L̇``, and the force models only (no mass
-    matrix, no bias)."""
-    kin = kinematics_position(model, state.q)
-    L, JL = path_lengths(model, kin)
-    d = Data(q=state.q, qd=state.qd, kin=kin, length=L, length_jac=JL, lengthening=JL @ state.qd,
-             activation=state.activation, fiber=state.fiber, controls=controls)
-    return fwd_actuation(model, d).tendon_force
 
 
 @partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "outputs"))
 def _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs=True):
     def roll(s):
-        states = _rollout_states(model, s, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn)
-        T = None
-        if outputs and s.activation is not None:
-            ts = t0 + dt * jnp.arange(n_steps + 1)
-            u = jax.vmap(ctl.at)(jnp.arange(n_steps + 1), ts, states)
-            T = jax.vmap(lambda st, uu: tendon_forces(model, st, uu))(states, u)
-        return states, T
+        return _rollout_states(model, s, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)
 
     lead = s0.q.shape[:-1]
     if lead:
@@ -251,8 +254,8 @@ def simulate(
     ``None`` (zero), (n_act,) constant, (n_steps, n_act) held per step, a callable
     ``u(t, state)``, or an OpenSim controls ``.sto`` path (:mod:`.controls`). The muscles pull
     when ``state0`` carries a muscle state (:func:`initial_state`); with ``activation=None`` they
-    exert no force. ``outputs``: also return the tendon forces at every state (one extra
-    length evaluation per state).
+    exert no force. ``outputs``: also return the tendon forces at every state (from each step's
+    first stage, plus one discarded step at the end).
 
     ``state0`` may carry leading batch dimensions (every field (…, ·)); all trajectories then
     share the inputs and come out as (…, n+1, ·). Compiled once per model structure, ``n_steps``,
