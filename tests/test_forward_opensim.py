@@ -123,3 +123,32 @@ def test_forward_matches_opensim_manager(name, tmp_path):
               f"activation RMS {ea:.2e}, fibre length RMS {ef:.2e} m")
         assert moved > 1e-3  # the muscles do move the model
         assert eq < 1e-5 and ea < 1e-5 and ef < 1e-5, (kind, eq, ea, ef)
+
+
+def test_simulate_command_writes_states_opensim_reads(tmp_path, capsys):
+    from musculax.cli import main
+
+    out = tmp_path / "tug.sto"
+    model_path = str(MODELS / "Tug_of_War_Millard.osim")
+    argv = ["--no-cache", "simulate", model_path, "--excitation", "RightMuscle=0.6", "--excitation", "LeftMuscle=0.2",
+            "--t-final", "0.02", "--dt", "1e-4", "-o", str(out), "-q"]
+    assert main(argv) == 0
+    table = osim.TimeSeriesTable(str(out))
+    labels = list(table.getColumnLabels())
+    assert labels == ["/jointset/ground_block/block_tz/value", "/jointset/ground_block/block_tz/speed",
+                      "/forceset/RightMuscle/activation", "/forceset/LeftMuscle/activation",
+                      "/forceset/RightMuscle/fiber_length", "/forceset/LeftMuscle/fiber_length"]
+    assert table.getNumRows() == 201
+    # the state labels are OpenSim's own: the model accepts every one of them
+    m = osim.Model(model_path)
+    s = m.initSystem()
+    for lab in labels:
+        m.getStateVariableValue(s, lab)
+    z = table.getDependentColumn(labels[0]).to_numpy()
+    assert z[0] == 0.0 and z[-1] != 0.0
+    forces = osim.TimeSeriesTable(str(tmp_path / "tug_tendon_forces.sto"))
+    assert list(forces.getColumnLabels()) == ["RightMuscle", "LeftMuscle"] and forces.getNumRows() == 201
+    T = forces.getRowAtIndex(200).to_numpy()
+    assert T[0] > T[1] > 0  # the more excited muscle pulls harder
+    assert main(argv[:-3] + ["--excitation", "Biceps=0.1", "-o", str(out), "-q"]) == 2
+    assert "unknown actuator 'Biceps'" in capsys.readouterr().err

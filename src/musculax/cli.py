@@ -1,4 +1,5 @@
-"""Command-line entry point: ``musculax demo``, ``id``, ``train-wrap``, ``animate``, ``plot``, ``view``, ``export-html``."""
+"""Command-line entry point: ``musculax demo``, ``id``, ``simulate``, ``train-wrap``, ``animate``, ``plot``, ``view``,
+``export-html``."""
 
 from __future__ import annotations
 
@@ -213,6 +214,21 @@ def main(argv=None) -> int:
                    help="also write the padded frames outside the motion's time range, as OpenSim does")
     i.add_argument("--no-range-check", action="store_true", help="accept coordinates outside their ranges")
     i.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
+    sm = sub.add_parser("simulate", help="muscle-driven forward simulation, like OpenSim's forward tool")
+    sm.add_argument("model", help="OpenSim model file (.osim)")
+    src = sm.add_mutually_exclusive_group()
+    src.add_argument("--controls", default=None, metavar="FILE.sto",
+                     help="controls file, one column per actuator (linearly interpolated in time)")
+    src.add_argument("--excitation", action="append", default=[], metavar="NAME=VALUE",
+                     help="constant control of one actuator (repeat; unlisted actuators get 0)")
+    sm.add_argument("--t-final", type=float, required=True, help="simulated time, s")
+    sm.add_argument("-o", "--out", required=True, help="output states .sto (tendon forces go to OUT_tendon_forces.sto)")
+    sm.add_argument("--muscle-mass", type=_muscle_mass, default={}, metavar="none|physiological|FRACTION",
+                    help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
+                         "of each segment's mass into its muscles")
+    sm.add_argument("--integrator", choices=["rk4", "semi_implicit_euler"], default="rk4")
+    sm.add_argument("--dt", type=float, default=1e-4, help="time step, s (default 1e-4)")
+    sm.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
     a = sub.add_parser("animate", help="render a result as a video (.mp4, .gif) or a still (.png), headless")
     a.add_argument("result", help="storage file (.sto/.mot) with a column per coordinate (deg or rad per its header)")
     a.add_argument("-o", "--out", required=True, help="output .mp4, .gif or .png (a still)")
@@ -258,6 +274,16 @@ def main(argv=None) -> int:
         if args.duration <= 0 or args.dt <= 0:
             p.error("--duration and --dt must be positive")
         run_demo(args.out, duration=args.duration, dt=args.dt, integrator=args.integrator)
+    elif args.command == "simulate":
+        from .errors import ModelError, MotionError
+        from .forward_tool import run_simulate
+
+        try:
+            run_simulate(args.model, args.out, args.t_final, args.controls, args.excitation, args.muscle_mass,
+                         args.integrator, args.dt, quiet=args.quiet)
+        except (ModelError, MotionError) as e:
+            print(f"musculax simulate: error: {e}", file=sys.stderr)
+            return 2
     elif args.command == "id":
         from .errors import ModelError, MotionError
 

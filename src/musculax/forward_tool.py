@@ -1,0 +1,136 @@
+"""``musculax simulate``: OpenSim's forward tool on a musculax model (issue 11 §3).
+
+Loads an ``.osim`` file, starts like OpenSim's forward tool (default coordinate values and
+speeds, each muscle's default activation, elastic fibres equilibrated: :func:`musculax.initial_state`),
+integrates under the given controls and writes two OpenSim storage files through the atomic
+writer: the states, with OpenSim's state-variable names (``/jointset/<joint>/<coordinate>/value``
+and ``…/speed``, ``/forceset/<muscle>/activation``, ``/forceset/<muscle>/fiber_length``, or
+``…/normalized_tendon_force`` for DeGroote's elastic tendon), and the tendon forces (N, one
+column per muscle) beside it (``<out>_tendon_forces.sto``).
+
+Defaults: RK4 at 1e-4 s, which agrees with OpenSim's Manager at accuracy 1e-9 to ~1e-8 rad RMS
+on Tug_of_War_Millard and leg6dof9musc (tests/test_forward_opensim.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import numpy as np
+
+from .errors import ModelError
+from .io.osim import load_osim, parse_osim
+from .io.storage import Storage, write_storage
+
+DEFAULT_DT = 1e-4
+
+
+def state_labels(model, joints_of) -> list:
+    """OpenSim's state-variable labels of ``model``'s musculax state, in musculax order: values,
+    then speeds, of ``model.coordinate_names``, then per muscle with a force model its activation,
+    then the fibre states. ``joints_of``: coordinate → joint name."""
+    val = [f"/jointset/{joints_of[c]}/{c}/value" for c in model.coordinate_names]
+    spd = [f"/jointset/{joints_of[c]}/{c}/speed" for c in model.coordinate_names]
+    ms = model.muscles
+    if ms is None:
+        return val + spd
+    act = [f"/forceset/{n}/activation" for n in ms.names]
+    fib = []
+    for i in ms.state_muscles:
+        kind = ms.kinds[i]
+        fib.append(f"/forceset/{ms.names[i]}/"
+                   + ("normalized_tendon_force" if kind == "DeGrooteFregly2016Muscle" else "fiber_length"))
+    return val + spd + act + fib
+
+
+def _excitations(model, pairs):
+    """A constant control vector from ``NAME=VALUE`` strings (unlisted actuators: 0)."""
+    u = np.zeros(model.n_actuators)
+    for p in pairs:
+        name, sep, v = p.partition("=")
+        if not sep:
+            raise ModelError(f"--excitation expects NAME=VALUE, got {p!r}")
+        name = name.strip()
+        if name not in model.actuator_names:
+            raise ModelError(f"--excitation: unknown actuator {name!r} (the model's actuators: "
+                             f"{', '.join(model.actuator_names) or 'none'})")
+        try:
+            u[model.actuator_names.index(name)] = float(v)
+        except ValueError:
+            raise ModelError(f"--excitation {name}: not a number {v!r}") from None
+    return u
+
+
+def _chunks(n, most=20):
+    """The largest chunk count ≤ ``most`` that divides ``n`` (equal chunks share one compile)."""
+    return max(k for k in range(1, most + 1) if n % k == 0)
+
+
+def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), mass_kwargs=None,
+                 integrator="rk4", dt=DEFAULT_DT, progress=None, quiet=False):
+    """Simulate ``t_final`` s and write the states and tendon forces (see the module docstring).
+
+    ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
+    ``NAME=VALUE`` strings, held constant. Returns ``(states path, tendon-force path)``.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from .integrators import State, initial_state, simulate
+
+    if controls is not None and excitations:
+        raise ModelError("give either a controls file or excitations, not both")
+    if not (t_final > 0 and dt > 0 and math.isfinite(t_final)):
+        raise ModelError(f"--t-final and --dt must be positive, got {t_final} and {dt}")
+    model = load_osim(model_path, warn=not quiet, **(mass_kwargs or {}))
+    doc = parse_osim(model_path, strict=False)
+    joints_of = {c.name if hasattr(c, "name") else c: j.name for j in doc.joints for c in j.coordinates}
+    u = os.fspath(controls) if controls is not None else jnp.asarray(_excitations(model, excitations))
+    n = int(round(t_final / dt))
+    if n < 1 or abs(n * dt - t_final) > 1e-9 * max(1.0, t_final):
+        raise ModelError(f"--t-final {t_final} is not a whole number of steps of {dt}")
+    k = _chunks(n)
+    step = n // k
+    if progress is None:
+        progress = not quiet and sys.stderr.isatty()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, unit="step", desc="musculax simulate", file=sys.stderr)
+    s = initial_state(model)
+    parts = []
+    for c in range(k):
+        tr = simulate(model, s, dt=dt, n_steps=step, integrator=integrator, t0=c * step * dt, controls=u)
+        jax.block_until_ready(tr.q)
+        sl = slice(0 if c == 0 else 1, None)  # each chunk starts where the last one ended
+        parts.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[sl], tr))
+        last = jax.tree_util.tree_map(lambda x: x[-1], tr)
+        s = State(last.q, last.qd, last.activation, last.fiber)
+        if bar is not None:
+            bar.update(step)
+    if bar is not None:
+        bar.close()
+    cat = lambda f: None if getattr(parts[0], f) is None else np.concatenate([getattr(p, f) for p in parts])  # noqa: E731
+    t = cat("t")
+    cols = [cat("q"), cat("qd")] + ([cat("activation"), cat("fiber")] if model.muscles is not None else [])
+    labels = ["time"] + state_labels(model, joints_of)
+    data = np.column_stack([t] + cols)
+    head = [f"musculax simulate: model={model_path} integrator={integrator} dt={dt}", "version=1",
+            f"nRows={t.size}", f"nColumns={len(labels)}", "inDegrees=no"]
+    write_storage(out_path, Storage(head, labels, data))
+    root, ext = os.path.splitext(os.fspath(out_path))
+    force_path = f"{root}_tendon_forces{ext or '.sto'}"
+    if model.muscles is not None:
+        T = cat("tendon_force")
+        write_storage(force_path, Storage([f"musculax simulate: tendon forces (N), model={model_path}", "version=1",
+                                           f"nRows={t.size}", f"nColumns={1 + T.shape[1]}", "inDegrees=no"],
+                                          ["time", *model.muscles.names], np.column_stack([t, T])))
+    else:
+        force_path = None
+    if not quiet:
+        print(f"musculax simulate: {t.size} states -> {out_path}" + (f", tendon forces -> {force_path}"
+                                                                      if force_path else ""), file=sys.stderr)
+    return os.fspath(out_path), force_path
