@@ -23,7 +23,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 import opensim as osim
 import pytest

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import ModelError
 from ..muscles import default_activation, equilibrate
 from ..pipeline import forward, fwd_position, fwd_velocity, make_data
-from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401  (ControlWarning re-exported)
+from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401 (ControlWarning: re-exported)
 
 
 @jax.tree_util.register_dataclass
