@@ -86,6 +86,8 @@ def columns(model, labels, Y):
     value = {c: next(lab for lab in labels if lab.endswith(f"/{c}/value")) for c in model.coordinate_names}
     q = np.stack([Y[:, labels.index(value[c])] for c in model.coordinate_names], 1)
     qd = np.stack([Y[:, labels.index(value[c][:-len("value")] + "speed")] for c in model.coordinate_names], 1)
+    if ms is None:
+        return q, qd, None, None
     a = np.stack([Y[:, labels.index(f"/forceset/{n}/activation")] for n in ms.names], 1)
     fl = np.stack([Y[:, labels.index(f"/forceset/{ms.names[i]}/fiber_length")] for i in ms.state_muscles], 1)
     return q, qd, a, fl
@@ -122,6 +124,28 @@ def test_forward_matches_opensim_manager(name, tmp_path):
               f"activation RMS {ea:.2e}, fibre length RMS {ef:.2e} m")
         assert moved > 1e-3  # the muscles do move the model
         assert eq < 1e-5 and ea < 1e-5 and ef < 1e-5, (kind, eq, ea, ef)
+
+
+def test_coordinate_actuators_match_opensim(tmp_path):
+    """double_pendulum's two CoordinateActuators (ideal torques ``optimal_force · u``) under the
+    same piecewise-linear controls as OpenSim's (unbounded: values beyond ±1 are not clipped)."""
+    path = MODELS / "double_pendulum.osim"
+    model = mx.load_osim(path, warn=False)
+    assert model.actuator_names == ("Torq1", "Torq2") and model.muscles is None
+    T = 0.5
+    t = knots(T)
+    values = np.column_stack([2.0 * np.sin(2 * np.pi * t), -1.5 + t])
+    names, labels, Y = opensim_run(path, values, T)
+    q, qd, _, _ = columns(model, labels, Y)
+    ctl = tmp_path / "torques.sto"
+    write_storage(ctl, Storage(["controls"], ["time", "Torq1", "Torq2"], np.column_stack([t, values])))
+    tr = mx.simulate(model, mx.State(q[0], qd[0]), dt=DT, n_steps=int(round(T / DT)), controls=str(ctl))
+    free = mx.simulate(model, mx.State(q[0], qd[0]), dt=DT, n_steps=int(round(T / DT)))
+    stride = int(round(DT_OUT / DT))
+    err = rms(np.asarray(tr.q)[::stride] - q)
+    print(f"\ndouble_pendulum: RK4 dt={DT} over {T} s; coordinate RMS {err:.2e}")
+    assert err < 1e-5
+    assert rms(np.asarray(free.q)[::stride] - q) > 1e-2  # the torques matter
 
 
 def test_simulate_command_writes_states_opensim_reads(tmp_path, capsys):
