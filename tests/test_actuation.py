@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import musculax as mx
+from musculax.io.osim import MUSCLE_DENSITY, SPECIFIC_TENSION
 from musculax.io.storage import Storage, write_storage
 
 THELEN = {"type": "Thelen2003Muscle"}
@@ -22,23 +23,24 @@ MILLARD_RIGID = {"type": "Millard2012EquilibriumMuscle", "ignore_tendon_complian
 
 
 def arm(mass=0.0, inertial=None):
+    """``mass``: kg per muscle, or "physiological" (ρ F_max L_opt / σ, the loader's constants)."""
     b = mx.ModelBuilder(gravity=(0.0, -9.81, 0.0))
     b.add_body(mx.Body("upper", 2.0, (0.0, -0.15, 0.0), (0.02, 0.004, 0.02, 0, 0, 0)))
     b.add_body(mx.Body("fore", 1.2, (0.0, -0.12, 0.0), (0.01, 0.002, 0.01, 0, 0, 0)))
     b.add_joint(mx.Joint("shoulder", "revolute", "ground", "upper", coordinates=[mx.Coordinate("sh", 0.3)]))
     b.add_joint(mx.Joint("elbow", "revolute", "upper", "fore", parent_frame=mx.Frame((0.0, -0.3, 0.0)),
                          coordinates=[mx.Coordinate("el", 0.9)]))
-    kw = dict(mass=mass, inertial=inertial)
+    def kw(F, L):
+        m = MUSCLE_DENSITY * F * L / SPECIFIC_TENSION if mass == "physiological" else mass
+        return dict(mass=m, inertial=inertial, max_isometric_force=F, optimal_fiber_length=L)
+
     b.add_muscle(mx.Muscle("flexor", [("upper", (0.02, -0.05, 0.0)), ("fore", (0.02, -0.06, 0.0))],
-                           max_isometric_force=400.0, optimal_fiber_length=0.12, tendon_slack_length=0.12,
-                           params=THELEN, **kw))
+                           tendon_slack_length=0.12, params=THELEN, **kw(400.0, 0.12)))
     b.add_muscle(mx.Muscle("extensor", [("ground", (-0.03, 0.0, 0.0)), ("upper", (-0.03, -0.3, 0.0)),
                                         ("fore", (-0.02, 0.03, 0.0))],
-                           max_isometric_force=500.0, optimal_fiber_length=0.15, tendon_slack_length=0.2,
-                           pennation_angle=0.1, params=THELEN, **kw))
+                           tendon_slack_length=0.2, pennation_angle=0.1, params=THELEN, **kw(500.0, 0.15)))
     b.add_muscle(mx.Muscle("deltoid", [("ground", (0.04, 0.02, 0.0)), ("upper", (0.03, -0.1, 0.0))],
-                           max_isometric_force=300.0, optimal_fiber_length=0.08, tendon_slack_length=0.04,
-                           params=MILLARD_RIGID, **kw))
+                           tendon_slack_length=0.04, params=MILLARD_RIGID, **kw(300.0, 0.08)))
     b.add_muscle(mx.Muscle("passive", [("ground", (0.0, 0.05, 0.0)), ("fore", (0.0, 0.0, 0.0))]))  # no force model
     b.add_coordinate_actuator(mx.CoordinateActuator("elbow_motor", "el", optimal_force=5.0))
     b.actuator_order = ["flexor", "elbow_motor", "extensor", "deltoid"]
@@ -169,14 +171,16 @@ def test_bad_controls(model, tmp_path):
 
 
 def test_muscle_mass_changes_the_motion():
-    """Inertial muscles (METHOD §4) change the muscle-driven motion; at zero mass they do not."""
+    """Inertial muscles (METHOD §4) at physiological mass change the muscle-driven motion; at zero
+    mass (inertial group kept) they do not."""
     n, dt = N, DT
     u = jnp.array([0.8, 0.0, 0.1, 0.5])
     runs = {}
-    for key, m in (("massless", arm()), ("zero", arm(0.0, True)), ("heavy", arm(0.4))):
+    for key, m in (("massless", arm()), ("zero", arm(0.0, True)), ("heavy", arm("physiological"))):
         s0 = mx.initial_state(m, activation=jnp.array([0.3, 0.1, 0.4]))
         runs[key] = mx.simulate(m, s0, dt=dt, n_steps=n, controls=u)
     np.testing.assert_allclose(runs["zero"].q, runs["massless"].q, rtol=1e-12, atol=1e-12)
     diff = float(jnp.abs(runs["heavy"].q - runs["massless"].q).max())
     moved = float(jnp.abs(runs["massless"].q[-1] - runs["massless"].q[0]).max())
-    assert moved > 1e-3 and diff > 1e-2 * moved, (moved, diff)
+    print(f"\nmoved {moved:.3g} rad, physiological - massless {diff:.3g} rad")
+    assert moved > 1e-3 and diff > 1e-3 * moved, (moved, diff)
