@@ -33,9 +33,11 @@ from musculax.io.storage import Storage, write_storage
 MODELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "models"
 DT, DT_OUT = 1e-4, 0.01
 #: model: (duration s, excitation range). leg6dof9musc falls freely (no ground) and its knee soon
-#: extends past its range (0.1745 rad); beyond it musculax and OpenSim part (an OpenSim behaviour
-#: outside coordinate ranges not reproduced yet: the lengths and tendon forces still agree, the
-#: accelerations do not), so it runs with low excitations for 0.3 s, inside every range.
+#: extends past its range (0.1745 rad). Beyond it OpenSim's MovingPathPoints (rect_fem_r, vas_int_r)
+#: hold their location (coordinate clamped) but OpenSim's lengthening speed still moves them
+#: (checked: L, moment arms and the skeleton's q̈ agree there, L̇ of those two muscles differs by up
+#: to 0.09 m/s), so the fibre states part; musculax keeps L̇ = J_Lq q̇. The case runs with low
+#: excitations for 0.3 s, inside every range.
 CASES = {"Tug_of_War_Millard": (0.5, 0.2, 0.8), "leg6dof9musc": (0.3, 0.01, 0.1), "arm26": (0.5, 0.2, 0.8)}
 
 
