@@ -28,7 +28,7 @@ import opensim as osim
 import pytest
 
 import musculax as mx
-from musculax.io.storage import Storage, write_storage
+from musculax.io.storage import Storage, read_storage, write_storage
 
 MODELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "models"
 DT, DT_OUT = 1e-4, 0.01
@@ -175,5 +175,12 @@ def test_simulate_command_writes_states_opensim_reads(tmp_path, capsys):
     assert list(forces.getColumnLabels()) == ["RightMuscle", "LeftMuscle"] and forces.getNumRows() == 201
     T = forces.getRowAtIndex(200).to_numpy()
     assert T[0] > T[1] > 0  # the more excited muscle pulls harder
+    # a second run from a states file: its first row is the start
+    last = tmp_path / "last.sto"
+    st = read_storage(out)
+    write_storage(last, Storage(st.header, st.labels, st.data[-1:]))
+    again = tmp_path / "again.sto"
+    assert main(argv[:-3] + ["--initial-states", str(last), "-o", str(again), "-q"]) == 0
+    np.testing.assert_array_equal(read_storage(again).data[0, 1:], st.data[-1, 1:])
     assert main(argv[:-3] + ["--excitation", "Biceps=0.1", "-o", str(out), "-q"]) == 2
     assert "unknown actuator 'Biceps'" in capsys.readouterr().err

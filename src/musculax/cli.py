@@ -222,6 +222,8 @@ def main(argv=None) -> int:
     src.add_argument("--excitation", action="append", default=[], metavar="NAME=VALUE",
                      help="constant control of one actuator (repeat; unlisted actuators get 0)")
     sm.add_argument("--t-final", type=float, required=True, help="simulated time, s")
+    sm.add_argument("--initial-states", default=None, metavar="FILE.sto",
+                    help="start from the first row of a states file (default: OpenSim's forward-tool start)")
     sm.add_argument("-o", "--out", required=True, help="output states .sto (tendon forces go to OUT_tendon_forces.sto)")
     sm.add_argument("--muscle-mass", type=_muscle_mass, default={}, metavar="none|physiological|FRACTION",
                     help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
@@ -280,7 +282,7 @@ def main(argv=None) -> int:
 
         try:
             run_simulate(args.model, args.out, args.t_final, args.controls, args.excitation, args.muscle_mass,
-                         args.integrator, args.dt, quiet=args.quiet)
+                         args.integrator, args.dt, quiet=args.quiet, initial_states=args.initial_states)
         except (ModelError, MotionError) as e:
             print(f"musculax simulate: error: {e}", file=sys.stderr)
             return 2

@@ -63,17 +63,37 @@ def _excitations(model, pairs):
     return u
 
 
+def _initial_states(model, labels, path):
+    """The first row of an OpenSim states file as a :class:`~musculax.State` (every musculax
+    state variable needs its column; other columns are ignored)."""
+    from .integrators import State
+    from .io.storage import read_storage
+
+    st = read_storage(path)
+    missing = [lab for lab in labels if lab not in st.labels]
+    if missing:
+        raise ModelError(f"{os.fspath(path)}: initial states lack column(s) {', '.join(missing)}")
+    row = np.array([st.data[0, st.labels.index(lab)] for lab in labels])
+    nq = model.nq
+    if model.muscles is None:
+        return State(row[:nq], row[nq:2 * nq])
+    na = model.muscles.n
+    return State(row[:nq], row[nq:2 * nq], row[2 * nq:2 * nq + na], row[2 * nq + na:])
+
+
 def _chunks(n, most=20):
     """The largest chunk count ≤ ``most`` that divides ``n`` (equal chunks share one compile)."""
     return max(k for k in range(1, most + 1) if n % k == 0)
 
 
 def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), mass_kwargs=None,
-                 integrator="rk4", dt=DEFAULT_DT, progress=None, quiet=False):
+                 integrator="rk4", dt=DEFAULT_DT, progress=None, quiet=False, initial_states=None):
     """Simulate ``t_final`` s and write the states and tendon forces (see the module docstring).
 
     ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
-    ``NAME=VALUE`` strings, held constant. Returns ``(states path, tendon-force path)``.
+    ``NAME=VALUE`` strings, held constant; ``initial_states``: a states ``.sto`` whose first row
+    is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
+    Returns ``(states path, tendon-force path)``.
     """
     import jax
     import jax.numpy as jnp
@@ -100,7 +120,8 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
         from tqdm import tqdm
 
         bar = tqdm(total=n, unit="step", desc="musculax simulate", file=sys.stderr)
-    s = initial_state(model)
+    labels = state_labels(model, joints_of)
+    s = initial_state(model) if initial_states is None else _initial_states(model, labels, initial_states)
     parts = []
     for c in range(k):
         tr = simulate(model, s, dt=dt, n_steps=step, integrator=integrator, t0=c * step * dt, controls=u)
@@ -116,7 +137,7 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     cat = lambda f: None if getattr(parts[0], f) is None else np.concatenate([getattr(p, f) for p in parts])  # noqa: E731
     t = cat("t")
     cols = [cat("q"), cat("qd")] + ([cat("activation"), cat("fiber")] if model.muscles is not None else [])
-    labels = ["time"] + state_labels(model, joints_of)
+    labels = ["time"] + labels
     data = np.column_stack([t] + cols)
     head = [f"musculax simulate: model={model_path} integrator={integrator} dt={dt}", "version=1",
             f"nRows={t.size}", f"nColumns={len(labels)}", "inDegrees=no"]
