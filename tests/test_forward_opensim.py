@@ -15,7 +15,9 @@ leg6dof9musc q 1.7e-8 / 3.3e-8 rad, activation 4e-12 / 6e-9, fibre 8e-10 / 1.6e-
 (musculax's ``initial_state`` vs OpenSim's ``equilibrateMuscles``) is checked to 1e-6 relative.
 
 arm26 (Thelen, wrapped paths) is the same check but its exact wrapping takes minutes to compile
-(docs/BENCHMARKS.md); it runs with ``MUSCULAX_SLOW=1``.
+(docs/BENCHMARKS.md; one jitted derivative with the muscles' lengths took 134 s here, against 4 s
+without); it runs with ``MUSCULAX_SLOW=1`` and did not finish within 25 min on the shared 2-core
+machine, so no arm26 number is reported yet.
 """
 
 from __future__ import annotations
