@@ -158,9 +158,10 @@ def test_unsupported_forces_and_constraints(tmp_path):
     # a force it cannot model is left out and named in the one warning (tests/test_osim_forces.py), or refused
     with pytest.raises(mx.ModelError, match=r"spring \(SpringGeneralizedForce\): spring, not supported \(line \d+\)"):
         mx.load_osim(path, unsupported_forces="error")
-    with pytest.warns(mx.io.UnsupportedForceWarning,
-                      match=r"(?s)spring \(SpringGeneralizedForce\).*actuators not loaded.*Torq1, Torq2"):
-        mx.load_osim(path)
+    with pytest.warns(mx.io.UnsupportedForceWarning, match=r"spring \(SpringGeneralizedForce\)") as rec:
+        m = mx.load_osim(path)
+    assert "Torq1" not in str(rec[0].message)  # coordinate actuators load (ideal torques), not listed
+    assert m.actuator_names == ("Torq1", "Torq2")
     weld = '<WeldConstraint name="w"><socket_frame1>/ground</socket_frame1><socket_frame2>/bodyset/rod2</socket_frame2></WeldConstraint>'
     text = PENDULUM.replace('<ConstraintSet name="constraintset">\n\t\t\t<objects />',
                             f'<ConstraintSet name="constraintset"><objects>{weld}</objects>')
@@ -267,9 +268,11 @@ def test_physiological_and_explicit_masses(leg_doc):
 
 
 def test_rajagopal_loads():
-    with pytest.warns(mx.io.OsimWarning, match="actuators not loaded") as rec:
+    with warnings.catch_warnings():  # all 42 wrapped muscles and all 17 coordinate actuators applied
+        warnings.simplefilter("error", mx.io.OsimWarning)
         m = mx.load_osim(MODELS / "Rajagopal2016.osim")
-    assert "wrapping not yet applied" not in str(rec[0].message)   # all 42 wrapped muscles applied
+    assert m.n_actuators == 97 and m.muscles.n == 80 and len(m.coordinate_actuator_controls) == 17
+    assert m.actuator_names[-17:][:3] == ("lumbar_ext", "lumbar_bend", "lumbar_rot")  # ForceSet order
     assert sum(len(ix) for _, _, _, ix in m.wrap_groups) == 42
     # 39 coordinates, 8 locked, 2 coupled (dependent)
     assert m.nq == 29 and m.n_muscles == 80 and "mtp_angle_r" not in m.coordinate_names  # locked
