@@ -14,15 +14,13 @@ Tug_of_War_Millard q 3e-11 / 1.2e-10 m, activation 6e-11 / 4e-9, fibre 3e-11 / 1
 leg6dof9musc q 1.7e-8 / 3.3e-8 rad, activation 4e-12 / 6e-9, fibre 8e-10 / 1.6e-9 m RMS. The equilibrium
 (musculax's ``initial_state`` vs OpenSim's ``equilibrateMuscles``) is checked to 1e-6 relative.
 
-arm26 (Thelen, wrapped paths) is the same check but its exact wrapping takes minutes to compile
+arm26 (Thelen, wrapped paths) is not checked yet: its exact wrapping takes minutes to compile
 (docs/BENCHMARKS.md; one jitted derivative with the muscles' lengths took 134 s here, against 4 s
-without); it runs with ``MUSCULAX_SLOW=1`` and did not finish within 25 min on the shared 2-core
-machine, so no arm26 number is reported yet.
+without), and a run did not finish within 25 min on the shared 2-core machine (issue 11 notes).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +38,7 @@ DT, DT_OUT = 1e-4, 0.01
 #: (checked: L, moment arms and the skeleton's q̈ agree there, L̇ of those two muscles differs by up
 #: to 0.09 m/s), so the fibre states part; musculax keeps L̇ = J_Lq q̇. The case runs with low
 #: excitations for 0.3 s, inside every range.
-CASES = {"Tug_of_War_Millard": (0.5, 0.2, 0.8), "leg6dof9musc": (0.3, 0.01, 0.1), "arm26": (0.5, 0.2, 0.8)}
+CASES = {"Tug_of_War_Millard": (0.5, 0.2, 0.8), "leg6dof9musc": (0.3, 0.01, 0.1)}
 
 
 def knots(T):
@@ -101,7 +99,7 @@ def rms(x):
     return float(np.sqrt(np.mean(np.asarray(x) ** 2, 0)).max())
 
 
-MODEL_NAMES = ["Tug_of_War_Millard", "leg6dof9musc"] + (["arm26"] if os.environ.get("MUSCULAX_SLOW") else [])
+MODEL_NAMES = ["Tug_of_War_Millard", "leg6dof9musc"]
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)

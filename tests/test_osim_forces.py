@@ -65,13 +65,14 @@ def test_colon_names_are_read_as_written(contact):
 
 
 def test_one_warning_names_every_force_it_cannot_model(contact):
-    _, rec = _load_recording(contact)
+    model, rec = _load_recording(contact)
     assert len(rec) == 1 and rec[0].category is mx.io.UnsupportedForceWarning
     msg = str(rec[0].message)
     for what in ("tip_contact (HuntCrossleyForce): contact force", "bush (BushingForce): bushing",
                  "accel_mus (Millard2012AccelerationMuscle): muscle class without a force model"):
         assert what in msg, what
-    assert "Torq1, Torq2" in msg  # the rest of what is not applied, in the same warning
+    # the coordinate actuators load (ideal torques), so they are not in the list
+    assert "Torq1" not in msg and {"Torq1", "Torq2"} <= set(model.actuator_names)
     # warn=False silences the notes, never the forces
     _, rec = _load_recording(contact, warn=False)
     assert len(rec) == 1 and "tip_contact (HuntCrossleyForce)" in str(rec[0].message)
@@ -122,7 +123,7 @@ def test_hand_written_forces_are_each_named(tmp_path):
     # a force switched off in the file changes nothing: a note in the summary, no warning
     off = SNIPPETS["spring"][0].replace("<stiffness>", "<appliesForce>false</appliesForce><stiffness>")
     model, rec = _load_recording(_with_forces(tmp_path, off, "off.osim"))
-    assert all(rec[0].category is mx.io.OsimWarning for _ in rec) and "spring" not in str(rec[0].message)
+    assert not any(r.category is mx.io.UnsupportedForceWarning or "spring" in str(r.message) for r in rec)
     assert "disabled in the file" in model.summary()
 
 
