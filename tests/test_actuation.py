@@ -58,7 +58,8 @@ def test_model_carries_its_actuators(model):
     assert model.muscles.names == ("flexor", "extensor", "deltoid")
     assert model.muscle_controls == (0, 2, 3) and model.coordinate_actuator_controls == (1,)
     assert model.muscles.n_state == 2  # the rigid-tendon Millard muscle has no fibre state
-    assert mx.models.arm().muscles is None  # hand-built muscles without a class: as before
+    arm = mx.models.arm()   # the example arm's muscles carry Thelen2003 parameters (models/arm.py HILL)
+    assert arm.muscles.names == arm.muscle_names and arm.actuator_names == arm.muscle_names
     with pytest.raises(mx.ModelError, match="coordinate actuator 'bad'.*'nope'"):
         b = mx.ModelBuilder()
         b.add_body(mx.Body("a", 1.0, (0, 0, 0), (1, 1, 1, 0, 0, 0)))

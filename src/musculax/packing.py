@@ -51,7 +51,10 @@ def pack(model):
         slots.append((dtypes.index(d), sizes[d], a.shape))
         chunks[d].append(a.reshape(-1))
         sizes[d] += a.size
-    bufs = tuple(jnp.asarray(np.concatenate(chunks[d]) if chunks[d] else np.zeros(0, d)) for d in dtypes)
+    # concrete device arrays even when called while the caller traces (a jitted function that closes over a
+    # model): a staged constant would be a tracer, and the cache would leak it
+    with jax.ensure_compile_time_eval():
+        bufs = tuple(jnp.asarray(np.concatenate(chunks[d]) if chunks[d] else np.zeros(0, d)) for d in dtypes)
     layout = Layout(treedef, dtypes, tuple(slots))
     try:
         ref = weakref.ref(model, lambda _, k=id(model): _PACKED.pop(k, None))
