@@ -39,6 +39,7 @@ from musculax.paths import path_points  # noqa: E402
 from musculax.paths import wrapped as pw  # noqa: E402
 from musculax.wrapping import muscle_path as new_mp  # noqa: E402
 from musculax.wrapping.geometry import QUADRANTS  # noqa: E402
+from timing import timed_call  # noqa: E402
 from wrap_legacy import muscle_path as old_mp  # noqa: E402
 
 IMPLS = {"old": old_mp.wrapped_geometry, "new": new_mp.wrapped_geometry}
@@ -91,24 +92,13 @@ def group_functions(model, kinds, quads, ix, geo, mp=False):
     return (fL, fLJ, fMP) if mp else (fL, fLJ)
 
 
-def _median_time(fn, args, repeats):
-    """Smallest of ``repeats`` timed calls (s): robust to other processes on a shared machine."""
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return min(ts)
-
-
 def measure(fn, one, batch, repeats, batched=True):
     """Compile time, HLO size, one call (s), batched per state (s), and the batched (else single) results."""
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*one).compile()
     t_c = time.perf_counter() - t0
     hlo = sum(1 for line in c.as_text().splitlines() if " = " in line)
-    t1 = _median_time(c, one, repeats)
+    t1 = timed_call(c, one, repeats, min)
     if not batched:
         return dict(compile=t_c, hlo=hlo, call=t1), jax.tree_util.tree_map(np.asarray, c(*one))
     fb = jax.jit(jax.vmap(fn))
@@ -116,7 +106,7 @@ def measure(fn, one, batch, repeats, batched=True):
     cb = fb.lower(*batch).compile()
     t_cb = time.perf_counter() - t0
     n = batch[0].shape[0]
-    tb = _median_time(cb, batch, max(3, repeats // 10)) / n
+    tb = timed_call(cb, batch, max(3, repeats // 10), min) / n
     res = jax.tree_util.tree_map(np.asarray, cb(*batch))
     return dict(compile=t_c, hlo=hlo, call=t1, batch=tb, batch_compile=t_cb), res
 

@@ -25,11 +25,13 @@ import json
 import multiprocessing as mp
 import os
 import platform
-import statistics
 import sys
 import time
 import warnings
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import timed_call  # noqa: E402
 
 MODELS = ("arm26", "leg6dof9musc", "Rajagopal2016")
 MASSES = ("none", "physiological")
@@ -74,18 +76,6 @@ def _stages(legacy):
     ]
 
 
-def _timed(fn, args, repeats):
-    import jax
-
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
-
-
 def _case(model_dir, name, mass, legacy, batch, out):
     """Profile one (model, mass) case; puts one dict per stage on the queue ``out``."""
     warnings.simplefilter("ignore")
@@ -112,12 +102,12 @@ def _case(model_dir, name, mass, legacy, batch, out):
         c = jax.jit(fn).lower(model, q, qd, tau).compile()
         row["compile"] = time.perf_counter() - t0
         row["hlo"] = sum(1 for line in c.as_text().splitlines() if " = " in line)
-        row["call_us"] = _timed(c, (model, q, qd, tau), 50) * 1e6
+        row["call_us"] = timed_call(c, (model, q, qd, tau), 50) * 1e6
         out.put(dict(row))
         t0 = time.perf_counter()
         cb = jax.jit(jax.vmap(fn, (None, 0, 0, 0))).lower(model, qb, qdb, tb).compile()
         row["batch_compile"] = time.perf_counter() - t0
-        row["batch_us"] = _timed(cb, (model, qb, qdb, tb), 5) * 1e6 / batch
+        row["batch_us"] = timed_call(cb, (model, qb, qdb, tb), 5) * 1e6 / batch
         out.put(row)
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -23,16 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import musculax  # noqa: E402,F401  (float64)
-
-
-def _t(fn, args, repeats=30):
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+from timing import timed_call  # noqa: E402
 
 
 def profile(name, f, x1, xb, tangents=True):
@@ -48,9 +38,9 @@ def profile(name, f, x1, xb, tangents=True):
         c = jax.jit(g).lower(x1).compile()
         tc = time.perf_counter() - t0
         hlo = sum(1 for line in c.as_text().splitlines() if " = " in line)
-        t1 = _t(c, (x1,))
+        t1 = timed_call(c, (x1,), 30)
         cb = jax.jit(jax.vmap(g)).lower(xb).compile()
-        tb = _t(cb, (xb,), 5) / xb.shape[0]
+        tb = timed_call(cb, (xb,), 5) / xb.shape[0]
         print(f"| {name} | {what} | {tc:.2f} | {hlo} | {t1 * 1e6:.1f} | {tb * 1e6:.2f} |", flush=True)
 
 

@@ -305,18 +305,6 @@ def test_wrapped_length_gradient_reverse_mode(group):
     assert err < 1e-10
 
 
-# ------------------------------------------------------------ reverse mode of forward-mode quantities
-def _two_wrap_muscle():
-    """Three path points over a "+x" cylinder then an ellipsoid ("z"), both on the world frame: inputs of
-    wrapped_geometry (Y (P + 8, 3), mask, ranges, dims, ids)."""
-    X = np.array([[0.12, 0.03, 0.05], [-0.02, -0.09, 0.0], [-0.13, 0.02, 0.0]])
-    cyl = np.array([[0.04, -0.03, 0.0], [1.04, -0.03, 0.0], [0.04, 0.97, 0.0], [0.04, -0.03, 1.0]])
-    ell = np.array([[-0.07, -0.03, 0.0], [0.93, -0.03, 0.0], [-0.07, 0.97, 0.0], [-0.07, -0.03, 1.0]])
-    Y = np.concatenate([X, cyl, ell])
-    return (jnp.asarray(Y), jnp.ones(3, bool), jnp.ones((2, 3), bool),
-            jnp.asarray([[0.03, np.inf, 0.0], [0.035, 0.025, 0.02]]), jnp.asarray([0, 1]))
-
-
 # ------------------------------------------------------------ reverse mode through the passes and the slide
 def two_wrap_muscle():
     """Three path points over a "+x" cylinder then an ellipsoid ("z"), both on the world frame: inputs of
