@@ -28,7 +28,10 @@ import numpy as np
 
 from ..errors import ModelError
 from ..muscles import default_activation, equilibrate
-from ..pipeline import forward, fwd_position, fwd_velocity, make_data
+from ..kinematics import kinematics_position
+from ..packing import model_function
+from ..paths import path_lengths
+from ..pipeline import forward
 from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401 (ControlWarning: re-exported)
 
 
@@ -224,15 +227,17 @@ def initial_state(model, q=None, qd=None, activation=None) -> State:
     a = default_activation(ms) if activation is None else jnp.asarray(activation, dt)
     if a.shape != (ms.n,):
         raise ModelError(f"activation must have shape ({ms.n},) (muscles {', '.join(ms.names)}), got {a.shape}")
-    d = _lengths(model, q, qd)
+    L, Ld = _lengths(model, q, qd)
     idx = np.asarray(model.actuated_muscles)
-    fiber = equilibrate(ms, a, d.length[idx], d.lengthening[idx])
+    fiber = equilibrate(ms, a, L[idx], Ld[idx])
     return State(q, qd, a, jnp.asarray(fiber, dt))
 
 
-@jax.jit
+@model_function
 def _lengths(model, q, qd):
-    return fwd_velocity(model, fwd_position(model, make_data(model, q, qd), lengths=True))
+    """Muscle lengths L (nm,) m and lengthening speeds L̇ = J_Lq q̇ (nm,) m/s: the paths only, no dynamics."""
+    L, J = path_lengths(model, kinematics_position(model, q))
+    return L, J @ qd
 
 
 def simulate(
