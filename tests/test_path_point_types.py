@@ -25,7 +25,7 @@ import pytest
 import musculax as mx
 from conftest import random_inertia
 from musculax.model import euler_xyz
-from musculax.paths import lengths_from_points, mass_point_x, mass_points, path_activity, path_points
+from musculax.paths import lengths_from_points, mass_point_x, mass_points, path_activity, path_lengths, path_points
 
 MODELS = Path(__file__).parents[2] / "shared" / "models"
 TOL = 1e-10  # relative, analytic against autodiff
@@ -122,8 +122,9 @@ def _analytic(model, q, qd):
     p = path_points(model, kin)
     a, d = mass_points(model, kin, "analytic"), mass_points(model, kin, "autodiff")
     L, JL = lengths_from_points(model, p)
+    Lr, JLr = path_lengths(model, kin, route="reverse")  # the large models' route (body-wrench pull-back)
     out = dict(x=p.x, jac=p.jac, bias=p.bias, mask=p.mask, kx=a.x, kjac=a.jac, kbias=a.bias, djac=d.jac, dbias=d.bias)
-    return dict(out, L=L, JL=JL, active=path_activity(model, kin), qa=kin.q_all, R=kin.R, p=kin.p)
+    return dict(out, L=L, JL=JL, Lr=Lr, JLr=JLr, active=path_activity(model, kin), qa=kin.q_all, R=kin.R, p=kin.p)
 
 
 def _oracle(model, q, qd):
@@ -132,7 +133,8 @@ def _oracle(model, q, qd):
         return path_points(model, kin).x, mass_point_x(model, kin)
 
     (jx, jk), (bx, bk) = jax.jacfwd(pos)(q), _second(pos, q, qd)
-    return dict(jac=jx, bias=bx, kjac=jk, kbias=bk)
+    L = lambda y: lengths_from_points(model, path_points(model, mx.forward_kinematics(model, y)), False)[0]  # noqa: E731
+    return dict(jac=jx, bias=bx, kjac=jk, kbias=bk, JL=jax.jacfwd(L)(q))
 
 
 @pytest.fixture(scope="module")
@@ -163,6 +165,16 @@ def test_kinematics_against_autodiff_of_positions(results, what):
     assert rel_err(ours[jac], ref[rj]) < TOL
     assert rel_err(ours[bias], ref[rb]) < TOL
     assert np.max(np.abs(ours[bias])) > 1e-3  # the rate terms are exercised
+
+
+def test_length_jacobian_routes_against_autodiff_of_lengths(results):
+    """``J_Lq`` of the forward route (point Jacobians) and of the pipeline's reverse route (one vjp, body
+    wrenches) against ``jacfwd`` of the lengths, over moving and conditional points; 1e-12 (same maths)."""
+    ours, ref = results
+    assert np.array_equal(ours["Lr"], ours["L"])
+    for key in ("JL", "JLr"):
+        assert rel_err(ours[key], ref["JL"]) < TOL, key
+    assert np.max(np.abs(ref["JL"])) > 1e-2  # not vacuous
 
 
 def test_inactive_point_is_padding(model, results):
@@ -238,7 +250,7 @@ def leg():
 
     def one(y):
         kin = mx.forward_kinematics(model, y)
-        L, JL = lengths_from_points(model, path_points(model, kin))
+        L, JL = path_lengths(model, kin, route="reverse")  # nq 6 > FORWARD_NQ: the pipeline's route too
         return kin.q_all, L, -JL, path_activity(model, kin)
 
     qa, L, r, act = map(np.asarray, jax.jit(jax.vmap(one))(jnp.asarray(q)))

@@ -20,7 +20,7 @@ from musculax.wrapping import ellipsoid as E
 from musculax.wrapping import geometry as G
 from musculax.wrapping import loops
 from musculax.wrapping.geometry import QUADRANTS, cylinder_path, cylinder_path_q
-from musculax.wrapping.muscle_path import wrapped_geometry
+from musculax.wrapping.muscle_path import single_wrap_length, wrapped_geometry
 
 REFERENCE = Path(__file__).parent / "data" / "wrap_reference.npz"
 
@@ -305,6 +305,29 @@ def test_wrapped_length_gradient_reverse_mode(group):
     assert err < 1e-10
 
 
+@pytest.mark.parametrize("group", ["arm26:TRIlat", "arm26:BIClong", "Rajagopal2016:glmax1_r", "Rajagopal2016:addbrev_r"])
+def test_single_wrap_length_equals_the_previous_implementation(group):
+    """One wrap: the lengths' shortcut (no node bookkeeping) gives the reference's length and segment lengths
+    as the general pass does (the test above: 1e-12 for cylinders; ellipsoids 1e-6, 1e-12 with OpenSim's
+    stopped Newton), and its reverse-mode ∂L/∂Y the reference's forward-mode one (1e-10, as below)."""
+    ref = _reference()[group]
+    kinds, quads = tuple(str(k) for k in ref["kinds"]), tuple(str(q) for q in ref["quads"])
+    assert len(kinds) == 1
+    method, arc = str(ref["method"]), int(ref["arc_segments"])
+    one = lambda Y, m, r, d, s: single_wrap_length(kinds[0], quads[0], method, Y, m, r, d, s, arc)  # noqa: E731
+    L, seg = (np.asarray(a) for a in _over_states(one, ref))
+    eL, es = np.max(np.abs(L - ref["L"]) / ref["L"]), np.max(np.abs(seg - ref["seg"]))
+    if kinds[0] == "ellipsoid":
+        assert eL < 1e-6 and es < 1e-6
+        with mock.patch.object(E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)):
+            L_os = np.asarray(_over_states(lambda *a: one(*a)[0], ref))
+        assert np.max(np.abs(L_os - ref["L"]) / ref["L"]) < 1e-12
+        return
+    assert eL < 1e-12 and es < 1e-12
+    dL = np.asarray(_over_states(jax.grad(lambda *a: one(*a)[0]), ref))
+    assert np.max(np.abs(dL - ref["dL"])) / np.max(np.abs(ref["dL"])) < 1e-10
+
+
 # ------------------------------------------------------------ reverse mode through the passes and the slide
 def two_wrap_muscle():
     """Three path points over a "+x" cylinder then an ellipsoid ("z"), both on the world frame: inputs of
@@ -327,7 +350,10 @@ def test_reverse_mode_through_passes_and_slide_equals_forward_mode():
     W = lambda y: wrapped_geometry(("cylinder", "ellipsoid"), ("+x", "z"), "opensim", y, m, r, d, s, alpha, 16)  # noqa: E731
     L0 = W(Y)[0]
     assert L0 > np.sum(np.linalg.norm(np.diff(np.asarray(Y[:3]), axis=0), axis=1)) + 1e-3   # it wraps
-    f = lambda y: W(y)[0] + jnp.sum(W(y)[2] * jnp.arange(12.0).reshape(4, 3))  # noqa: E731
+    def f(y):  # one evaluation (tracing W twice doubled the program to compile)
+        L, _, x = W(y)
+        return L + jnp.sum(x * jnp.arange(12.0).reshape(4, 3))
+
     rev = np.asarray(jax.jit(jax.grad(f))(Y))
     fwd = np.asarray(jax.jit(jax.jacfwd(f))(Y))
     assert np.all(np.isfinite(rev))

@@ -191,13 +191,7 @@ def _path_kinematics(model, kin: Kinematics):
     active = path_activity(model, kin)
     if "conditional" not in model.path_flags:
         return PointSet(pts.x, pts.jac, pts.bias, active, _surface_points(model, kin, None)), xd
-    order = jnp.argsort(~active, axis=1, stable=True)  # active first, original order kept
-
-    def take(a):
-        if a is None:
-            return None
-        return jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
-
+    take, order = _active_first(model, active)  # active first, original order kept
     return (PointSet(take(pts.x), take(pts.jac), take(pts.bias), take(active), _surface_points(model, kin, order)),
             take(xd))
 
@@ -262,7 +256,10 @@ def _segments(mask, x):
 
 def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
     """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq) (``None`` unless ``jacobian``),
-    ``L̇ = J_Lq q̇``, over the active points (METHOD §6); wrapped rows from :mod:`.wrapped`."""
+    ``L̇ = J_Lq q̇``, over the active points (METHOD §6); wrapped rows from :mod:`.wrapped`.
+
+    The forward route, from the points' own Jacobians (``pts.jac``): the pipeline uses the reverse route of
+    :func:`path_lengths`, which gives the same numbers; this one stays as its independent check."""
     d, l, valid = _segments(_mask(model, pts), pts.x)
     L, JL = jnp.sum(l, -1), None
     if jacobian:
@@ -273,12 +270,102 @@ def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
     return L, JL
 
 
-def path_lengths(model, kin: Kinematics, jacobian: bool = True):
+def _active_first(model, active):
+    """``take(a)``: reorders axis 1 of per-point arrays (nm, P, …) active points first (stable), or ``None``
+    without conditional points (the model's order is already active first)."""
+    if "conditional" not in model.path_flags:
+        return None
+    order = jnp.argsort(~active, axis=1, stable=True)
+
+    def take(a):
+        return None if a is None else jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
+
+    return take, order
+
+
+def _lengths_of_points(model, X, Xs, active):
+    """Lengths (nm,) m from world points in the model's order: path points ``X`` (nm, P, 3), wrap-frame
+    points ``Xs`` (nm, 4W, 3) (wrapped models), run-time activity ``active`` (nm, P) bool."""
+    perm = _active_first(model, active)
+    rng = model.wrap_range if "wrap" in model.path_flags else None
+    if perm is not None:
+        take, order = perm
+        X, active = take(X), take(active)
+        rng = None if rng is None else jnp.take_along_axis(rng, order[:, None, :], axis=2)
+    pts = PointSet(X, None, None, active, None if rng is None else (PointSet(Xs), rng))
+    _, l, _ = _segments(active, X)
+    L = jnp.sum(l, -1)
+    if rng is not None:
+        L, _ = wrapped_lengths(model, pts, L, None)
+    return L
+
+
+def _pull_back(kin: Kinematics, body, loc, G):
+    """``Σ_p G_pᵀ J_p`` (nm, nq) for points fixed on bodies ``body`` (nm, Q) at body-frame ``loc`` (nm, Q, 3),
+    world forces ``G`` (nm, Q, 3); also the forces in body coordinates ``Rᵀ G`` (nm, Q, 3).
+
+    ``J_p = R Γ(l) J_b`` (METHOD §2), so ``Gᵀ J_p = wᵀ J_b`` with the body wrench ``w = Γ(l)ᵀ Rᵀ G = (l × Rᵀ G,
+    Rᵀ G)``: the wrenches are summed per body and meet the body Jacobians once (no (3, nq) Jacobian per point).
+    """
+    gb = spatial.matvec(jnp.swapaxes(kin.R[body], -1, -2), G)
+    w = jnp.concatenate([jnp.cross(loc, gb), gb], -1)
+    nm = body.shape[0]
+    Wb = jnp.zeros((nm, kin.jac.shape[0], 6), G.dtype).at[jnp.arange(nm)[:, None], body].add(w)
+    return jnp.einsum("mbj,bjq->mq", Wb, kin.jac), gb
+
+
+#: up to this many coordinates ``J_Lq`` is pushed forward (nq tangents through the path, from the points'
+#: Jacobians); above it, pulled back in reverse mode (one backward pass, whose cost does not grow with nq)
+FORWARD_NQ = 4
+
+
+def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, route: str | None = None):
+    """``(L (nm,) m, J_Lq (nm, nq) or None)`` of a sub-model (one path kind).
+
+    ``route``: "forward" (:func:`lengths_from_points`) or "reverse" (below); default forward for models
+    with at most :data:`FORWARD_NQ` coordinates, else reverse.
+
+    ``L`` is a function of world points (path points, wrap-frame points); one vector–Jacobian product gives
+    every muscle's ``∂L/∂x`` per point (each ``L_m`` depends on its own points only), which
+    :func:`_pull_back` turns into ``J_Lq`` through the body Jacobians. Moving points add ``(Rᵀ G)ᵀ ∂l/∂q``.
+    Same numbers as the forward route (:func:`lengths_from_points` on :func:`path_points`) to rounding, at
+    the cost of one backward pass instead of ``nq`` tangents and no per-point Jacobians.
+    """
+    route = route or ("forward" if model.nq <= FORWARD_NQ else "reverse")
+    if route not in ("forward", "reverse"):
+        raise ValueError(f"unknown route {route!r}; known: forward, reverse")
+    if jacobian and route == "forward":
+        return lengths_from_points(model, path_points(model, kin))
+    b = model.path_body
+    if "moving" in model.path_flags:
+        loc, dloc, _, _ = _moving_locations(model, kin)
+    else:
+        loc, dloc = model.path_location, None
+    X = spatial.matvec(kin.R[b], loc) + kin.p[b]
+    active = path_activity(model, kin)
+    wrap = "wrap" in model.path_flags
+    if wrap:
+        bs, ls = _surface_frame_points(model)
+        Xs = spatial.matvec(kin.R[bs], ls) + kin.p[bs]
+    else:
+        Xs = jnp.zeros((b.shape[0], 0, 3), X.dtype)
+    if not jacobian:
+        return _lengths_of_points(model, X, Xs, active), None
+    L, back = jax.vjp(lambda x, xs: _lengths_of_points(model, x, xs, active), X, Xs)
+    G, Gs = back(jnp.ones_like(L))
+    JL, gb = _pull_back(kin, b, loc, G)
+    if dloc is not None:
+        JL = JL + jnp.einsum("mpi,mpiq->mq", gb, dloc)
+    if wrap:
+        JL = JL + _pull_back(kin, bs, ls, Gs)[0]
+    return L, JL
+
+
+def path_lengths(model, kin: Kinematics, jacobian: bool = True, route: str | None = None):
     """``(L (nm,) m, J_Lq (nm, nq) or None)`` of all muscles, each path kind evaluated once on its own
-    sub-model (:func:`muscle_subset`)."""
+    sub-model (:func:`muscle_subset`); ``route`` of ``J_Lq``: see :func:`_lengths_and_jacobian_of`."""
     groups = kind_rows(model)
-    parts = [(rows, lengths_from_points(sub := muscle_subset(model, rows), path_points(sub, kin), jacobian))
-             for _, rows in groups]
+    parts = [(rows, _lengths_and_jacobian_of(muscle_subset(model, rows), kin, jacobian, route)) for _, rows in groups]
     if len(parts) == 1:
         return parts[0][1]
     L = jnp.zeros(model.n_muscles, kin.p.dtype)
@@ -426,7 +513,7 @@ def mass_point_positions(model, q):
 
 
 __all__ = [
-    "CONDITIONAL_TOLERANCE", "MASS_POINT_METHODS", "MUSCLE_KINDS", "PointSet", "body_points", "closed_form_mass_points",
+    "CONDITIONAL_TOLERANCE", "FORWARD_NQ", "MASS_POINT_METHODS", "MUSCLE_KINDS", "PointSet", "body_points", "closed_form_mass_points",
     "forward_kinematics", "kind_mass_points", "kind_rows", "length_jacobian", "lengths_and_moment_arms",
     "lengths_from_points", "mass_point_positions", "mass_point_x", "mass_points", "moment_arms", "muscle_lengths",
     "muscle_lengths_and_segments", "muscle_subset", "path_activity", "path_activity_at", "path_lengths",

@@ -43,7 +43,7 @@ from .points import PointSet, body_points
 from ..wrapping import network as _net
 from ..wrapping.geometry import midpoint_fractions
 from ..wrapping.options import OUT_OF_RANGE_POLICIES, WRAP_MODES, wrap_groups
-from ..wrapping.muscle_path import _frame, wrapped_geometry
+from ..wrapping.muscle_path import _frame, single_wrap_length, wrapped_geometry
 
 
 # ------------------------------------------------------------------- groups
@@ -53,12 +53,12 @@ def _groups(model, mode=None):
 
 
 def _inputs(model, pts, ix, W):
-    """Gathered ``Y`` (n,P+4W,3), its Jacobian (n,P+4W,3,nq) and bias, mask, ranges (n,W,P) of muscles ``ix``
-    (the group's first ``W`` wrap slots)."""
+    """Gathered ``Y`` (n,P+4W,3), its Jacobian (n,P+4W,3,nq) (``None`` for positions only) and bias, mask,
+    ranges (n,W,P) of muscles ``ix`` (the group's first ``W`` wrap slots)."""
     surf, in_range = pts.wrap
     F = 4 * W
     Y = jnp.concatenate([pts.x[ix], surf.x[ix, :F]], 1)
-    JY = jnp.concatenate([pts.jac[ix], surf.jac[ix, :F]], 1)
+    JY = None if pts.jac is None else jnp.concatenate([pts.jac[ix], surf.jac[ix, :F]], 1)
     bY = None if pts.bias is None else jnp.concatenate([pts.bias[ix], surf.bias[ix, :F]], 1)
     return Y, JY, bY, pts.mask[ix], in_range[ix, :W]
 
@@ -90,6 +90,17 @@ def _along_q(f, Y, JY):
     return jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
 
 
+def _length_of(model, kinds, quads):
+    """``(L, segment lengths)`` of one muscle of a wrap group, a function of ``(Y, mask, in_range, dims,
+    (sid, quadrant))``: :func:`single_wrap_length` for one wrap (no node bookkeeping, same numbers),
+    else :func:`wrapped_geometry`."""
+    method, arcs = model.wrap_method, model.wrap_arc_segments
+    if len(kinds) == 1:
+        return lambda Y, m, r, d, sq: single_wrap_length(kinds[0], quads[0], method, Y, m, r, d, sq[0], arcs, sq[1])
+    alpha = model.mp_alpha[0, :1]
+    return lambda Y, m, r, d, sq: wrapped_geometry(kinds, quads, method, Y, m, r, d, sq[0], alpha, arcs, quad_ints=sq[1])[:2]
+
+
 def wrapped_lengths(model, pts, L, JL, seg=None):
     """Replace the rows of wrapped muscles in ``L`` (nm,), ``J_Lq`` (nm,nq) [and segment lengths].
 
@@ -98,16 +109,17 @@ def wrapped_lengths(model, pts, L, JL, seg=None):
     """
     for kinds, quads, _, ix in _groups(model):
         Y, JY, _, mask, rng = _inputs(model, pts, ix, len(kinds))
-        g, dims, sid = _geometry(model, kinds, quads, ix)
+        _, dims, sid = _geometry(model, kinds, quads, ix)
+        g = _length_of(model, kinds, quads)
 
-        def one(Yi, JYi, mi, ri, di, si):
-            f = lambda yy: g(yy, mi, ri, di, si, model.mp_alpha[0, :1])[:2]  # noqa: E731
+        def one(Yi, JYi, mi, ri, di, si, g=g):
+            f = lambda yy: g(yy, mi, ri, di, si)  # noqa: E731
             Li, sg = f(Yi)
             if JL is None:
                 return Li, sg, None
             return Li, sg, _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
 
-        Li, si, jl = jax.vmap(one)(Y, JY, mask, rng, dims, sid)
+        Li, si, jl = jax.vmap(one, (0, None if JY is None else 0, 0, 0, 0, 0))(Y, JY, mask, rng, dims, sid)
         L = L.at[ix].set(Li)
         if JL is not None:
             JL = JL.at[ix].set(jl)

@@ -320,3 +320,38 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
         local = jax.vmap(surface_point_at, (None, None, 0))(kinds[w], pc, gam)
         x = jnp.where((is_arc[j] & (own[j] == w))[:, None], o + local @ Rs.T, x)
     return L, seg_orig, x
+
+
+def single_wrap_length(kind, quad, method, Y, mask, in_range, dims, sid, arc_segments=None, quad_ints=None):
+    """:func:`wrapped_geometry`'s length and segment lengths for a muscle with one wrap (W = 1), no mass points.
+
+    One wrap is one pass with nothing to order: the path is the active polyline with the chosen segment
+    ``c`` (:func:`_choose`) replaced by its surface path, so ``L = Σ_k l_k − l_c + (|t1 − x_c| + arc +
+    |x_{c+1} − t2|)``; the same operations as the general pass on the same numbers, without its node
+    bookkeeping (sorts, inserted nodes, arc-length fractions). Arguments as :func:`wrapped_geometry`
+    (``dims`` (1, 3), ``in_range`` (1, P), ``quad_ints`` (1, 2)); ``sid`` is unused (one surface).
+    """
+    del sid
+    P = mask.shape[0]
+    X = Y[:P]
+    o, Rs = _frame(Y[P:P + 4])
+    d, _ = _safe_len(X[1:] - X[:-1])
+    valid = mask[:-1] & mask[1:]
+    seg = jnp.where(valid, d, 0.0)
+    r = in_range[0] & mask
+    k = jnp.arange(P - 1)
+    seg_ok = jnp.any(r) & (k >= jnp.argmax(r)) & (k < P - 1 - jnp.argmax(r[::-1])) & valid
+    S = (X - o) @ Rs
+    qint = None if quad_ints is None else jnp.asarray(quad_ints, jnp.int32)[0]
+    nd = jax.lax.stop_gradient      # the choice is integer: its inputs carry no derivative
+    Xn = nd(X)
+
+    def change_of(path, kk):
+        return path.length - _safe_norm(Xn[kk + 1] - Xn[kk])
+
+    c, wraps = _choose(kind, quad, nd(qint), method, True, nd(S), seg_ok, nd(dims[0]), change_of)
+    pc, _ = surface_path(kind, quad, method, S[c], S[c + 1], dims[0], arc_segments, True, qint)
+    t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
+    over = _safe_len(t1 - X[c])[0] + pc.arc + _safe_len(X[c + 1] - t2)[0]
+    seg = seg.at[c].set(jnp.where(wraps, over, seg[c]))
+    return jnp.sum(seg), seg
