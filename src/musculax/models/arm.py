@@ -18,7 +18,8 @@ set by the olecranon's angle about the elbow: the shorter side of the
 cylinder switches from the back to the front where origin, elbow centre and
 insertion line up (≈ 157° of flexion here, beyond the 149° range; the
 insertion is placed to keep it there), and the wrapped arc can span at most
-≈ 60° of elbow motion before it (so the demo swings the elbow in 105–140°).
+≈ 60° of elbow motion before it (the demo's reach flexes the elbow to ≈ 115°,
+so the triceps wraps for a few tenths of a second around the peak).
 The default arm has no wrapped muscle.
 
 Sources of the numbers (published values; the geometry is ours):
