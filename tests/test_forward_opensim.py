@@ -14,9 +14,29 @@ Tug_of_War_Millard q 3e-11 / 1.2e-10 m, activation 6e-11 / 4e-9, fibre 3e-11 / 1
 leg6dof9musc q 1.7e-8 / 3.3e-8 rad, activation 4e-12 / 6e-9, fibre 8e-10 / 1.6e-9 m RMS. The equilibrium
 (musculax's ``initial_state`` vs OpenSim's ``equilibrateMuscles``) is checked to 1e-6 relative.
 
-arm26 (Thelen, wrapped paths) is not checked yet: its exact wrapping takes minutes to compile
-(docs/BENCHMARKS.md; one jitted derivative with the muscles' lengths took 134 s here, against 4 s
-without), and a run did not finish within 25 min on the shared 2-core machine (issue 11 notes).
+arm26 (Thelen, wrapped paths) is not checked here, for two reasons measured 2026-12-15 (issue 11;
+excitations 0.05 … 0.3 from q = (0, 0.7) rad, which keep the elbow inside 0 … 2.27 rad over 0.5 s):
+
+* OpenSim's Manager does not integrate the derivative of its own path length. At the same state
+  (OpenSim's, equilibrated) musculax's lengths, tendon forces and mass matrix agree with OpenSim's
+  (2e-9 m, 1.4e-6 relative, 1e-16), yet q̈ differs by (0.087, -0.160) rad/s², which
+  M⁻¹ (r_OpenSim − r)ᵀ T predicts to 4e-4 of itself (r: moment arms, T: tendon forces). OpenSim
+  applies each tension along its path segments with the wrap tangent points held on the surface;
+  that is its ``computeMomentArm`` and its lengthening speed, and for BIClong over the ellipsoid
+  BIClonghh it is 1.5–2.6e-4 m off −∂L/∂q of OpenSim's own length at the shoulder (BRA, TRIlat,
+  TRImed on their cylinders up to 5e-5 m; tests/test_wrapping_muscles.py). musculax uses −∂L/∂q
+  (its L̇ equals the central difference of OpenSim's length to 1e-8 m/s). So the runs part by
+  ~1e-4 rad RMS within 0.05 s at dt = 1e-4 (8.8e-5 constant, 1.2e-4 sine) and, over 0.5 s at
+  dt = 2.5e-4, by 1.4e-3 / 4.8e-3 rad RMS (constant / sine; 9e-3 rad at the end of the sine): the
+  1e-5 target is out of reach by construction, not by integration.
+* Time: one jitted RK4 ``simulate`` traces in 27 s and compiles in 99 s (XLA; 4 MB of StableHLO,
+  88 % of its operations from the wrapping library: ellipsoid 36 %, cylinder geometry 33 %, path
+  assembly 11 %, iteration loops 8 %); it runs at ~22 ms per step (0.5 s at dt 1e-4: ~110 s per
+  case); ``initial_state``'s own path compile adds 105 s. A larger step does not help: Thelen's
+  elastic-tendon fibres diverge (NaN) at dt = 1e-3, and between dt = 5e-4 and 2.5e-4 musculax's
+  own runs still differ by 3.7e-4 / 1.5e-3 rad RMS (fibres 1.2e-3 / 1.9e-3 m), so dt ≈ 1e-4 it is:
+  two cases ≈ 2 + 2 × 2 min. XLA backend optimisation level 0 compiles no faster (101 s) and
+  runs 2.5× slower.
 """
 
 from __future__ import annotations
