@@ -1,16 +1,27 @@
-"""Batched simulation sharded over devices equals one-by-one simulation (issue 10, item 7)."""
+"""Batched simulation sharded over devices equals one-by-one simulation (issue 10, item 7; issue 11:
+muscle-driven trajectories, per-trajectory controls).
+
+The oracle for every batch is :func:`musculax.simulate` run once per trajectory (itself checked
+against OpenSim's Manager in tests/test_forward_opensim.py); the 4-device run is compared with the
+1-device run bit for bit.
+"""
 
 import json
 import os
 import subprocess
 import sys
 import textwrap
+import warnings
+from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import musculax as mx
+
+MODELS = Path(__file__).resolve().parents[1] / ".." / "shared" / "models"
 
 SCRIPT = textwrap.dedent("""
     import json, sys
@@ -25,8 +36,16 @@ SCRIPT = textwrap.dedent("""
     scale = jnp.asarray(rng.uniform(0.5, 1.5, B))
     mp = scale[:, None, None] * arm.mp_mass[None]
     tr = mx.simulate_batch(arm, mx.State(q0, qd0), tau, dt=2e-3, n_steps=n, params={"mp_mass": mp})
-    json.dump({"devices": len(jax.devices()), "q": np.asarray(tr.q).tolist(), "qd": np.asarray(tr.qd).tolist()},
-              sys.stdout)
+    out = {"devices": len(jax.devices()), "q": np.asarray(tr.q).tolist(), "qd": np.asarray(tr.qd).tolist()}
+    # muscle-driven: one equilibrated initial state per row, one excitation pattern per trajectory
+    # (dt 0.5 ms: see test_muscle_driven_arm_equals_simulate_one_by_one)
+    a0 = rng.uniform(0.05, 0.5, (B, arm.muscles.n))
+    rows = [mx.initial_state(arm, q0[b], qd0[b], a0[b]) for b in range(B)]
+    s0 = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows)
+    u = rng.uniform(0.0, 1.0, (B, n, arm.n_actuators))
+    tm = mx.simulate_batch(arm, s0, dt=5e-4, n_steps=n, params={"mp_mass": mp}, controls=u)
+    out["muscles"] = {k: np.asarray(getattr(tm, k)).tolist() for k in ("q", "qd", "activation", "fiber", "tendon_force")}
+    json.dump(out, sys.stdout)
 """)
 
 
@@ -47,6 +66,8 @@ def test_four_devices_equal_one(runs):
     # B = 6 on 4 devices is padded to 8; identical programs per trajectory give identical numbers
     np.testing.assert_array_equal(np.asarray(four["q"]), np.asarray(one["q"]))
     np.testing.assert_array_equal(np.asarray(four["qd"]), np.asarray(one["qd"]))
+    for k, v in one["muscles"].items():
+        np.testing.assert_array_equal(np.asarray(four["muscles"][k]), np.asarray(v), err_msg=k)
 
 
 def test_batch_equals_trajectories_one_by_one(runs):
@@ -64,6 +85,101 @@ def test_batch_equals_trajectories_one_by_one(runs):
         # vmapped and single programs may fuse differently: agreement to rounding
         np.testing.assert_allclose(np.asarray(one["q"])[b], np.asarray(tr.q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.asarray(one["qd"])[b], np.asarray(tr.qd), rtol=0, atol=1e-10)
+
+
+def _stack(states):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *states)
+
+
+def _assert_same(batch, b, single, atol=1e-12):
+    """Trajectory ``b`` of ``batch`` equals ``single`` (q, q̇, activation, fibre to ``atol``;
+    tendon forces of up to hundreds of N to the same relative rounding)."""
+    for k in ("q", "qd", "activation", "fiber"):
+        np.testing.assert_allclose(np.asarray(getattr(batch, k))[b], np.asarray(getattr(single, k)), rtol=0, atol=atol,
+                                   err_msg=k)
+    np.testing.assert_allclose(np.asarray(batch.tendon_force)[b], np.asarray(single.tendon_force), rtol=1e-12,
+                               atol=1e-12, err_msg="tendon_force")
+
+
+def test_muscle_driven_arm_equals_simulate_one_by_one(runs):
+    """The example arm (5 Thelen-type elastic muscles with mass points), per-trajectory
+    excitations (B, n, 5) and masses, against ``simulate`` per trajectory.
+
+    dt = 0.5 ms: at 2 ms RK4 is at the edge of stability for the stiff tendons (rounding
+    differences between the vmapped and single programs grew from 1e-16 to 1e-5 rad in 40
+    steps), which would test the integrator's conditioning instead of the batching."""
+    one, _ = runs
+    arm = mx.models.arm(mass_points=4)
+    rng = np.random.default_rng(0)
+    B, n = 6, 40
+    q0 = rng.uniform(-0.5, 0.5, (B, 2)) + np.array([0.5, 1.0])
+    qd0 = rng.normal(size=(B, 2))
+    rng.normal(size=(B, n, 2))
+    scale = rng.uniform(0.5, 1.5, B)
+    a0 = rng.uniform(0.05, 0.5, (B, arm.muscles.n))
+    u = rng.uniform(0.0, 1.0, (B, n, arm.n_actuators))
+    batch = mx.Trajectory(None, **{k: np.asarray(v) for k, v in one["muscles"].items()})
+    assert batch.q.shape == (B, n + 1, 2) and batch.fiber.shape == (B, n + 1, arm.muscles.n_state)
+    for b in (0, 4):
+        m = arm.with_muscle_mass(scale[b] * np.asarray(arm.muscle_mass))
+        tr = mx.simulate(m, mx.initial_state(arm, q0[b], qd0[b], a0[b]), dt=5e-4, n_steps=n, controls=u[b])
+        assert float(np.abs(tr.q[-1] - tr.q[0]).max()) > 1e-2   # the muscles and gravity move the arm
+        _assert_same(batch, b, tr)
+
+
+@pytest.fixture(scope="module")
+def tug():
+    return mx.load_osim(MODELS / "Tug_of_War_Millard.osim", warn=False)
+
+
+def test_tug_of_war_per_trajectory_and_shared_controls(tug):
+    """Tug_of_War_Millard (two Millard muscles, elastic tendons): per-trajectory constant
+    excitations (B, 2), one of them out of range (clipped, one warning, as ``simulate`` clips),
+    and shared held excitations (n, 2), each trajectory against its own ``simulate``."""
+    rng = np.random.default_rng(1)
+    B, n, dt = 3, 60, 1e-4
+    rows = [mx.initial_state(tug, None, None, a) for a in rng.uniform(0.05, 0.4, (B, 2))]
+    u = rng.uniform(0.2, 0.8, (B, 2))
+    u[1, 0] = 1.25
+    with pytest.warns(mx.ControlWarning, match="RightMuscle") as rec:
+        per = mx.simulate_batch(tug, _stack(rows), dt=dt, n_steps=n, controls=u)
+    assert len(rec) == 1
+    shared = rng.uniform(0.0, 1.0, (n, 2))
+    both = mx.simulate_batch(tug, _stack(rows), dt=dt, n_steps=n, controls=shared)
+    for b in range(B):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", mx.ControlWarning)
+            _assert_same(per, b, mx.simulate(tug, rows[b], dt=dt, n_steps=n, controls=u[b]))
+        _assert_same(both, b, mx.simulate(tug, rows[b], dt=dt, n_steps=n, controls=shared))
+    # different excitations, different motion: the batch does not mix rows up
+    assert abs(float(per.q[0, -1, 0] - per.q[2, -1, 0])) > 1e-6
+
+
+def test_muscle_batch_bad_input(tug):
+    rows = [mx.initial_state(tug) for _ in range(3)]
+    s0 = _stack(rows)
+    with pytest.raises(mx.ModelError, match=r"state0.activation must have shape \(3, 2\) .*RightMuscle, LeftMuscle\), "
+                                            r"got \(3, 1\)"):
+        mx.simulate_batch(tug, mx.State(s0.q, s0.qd, s0.activation[:, :1], s0.fiber), n_steps=3)
+    with pytest.raises(mx.ModelError, match=r"state0.fiber must have shape \(3, 2\) \(B = 3 trajectories as in q"):
+        mx.simulate_batch(tug, mx.State(s0.q, s0.qd, s0.activation, s0.fiber[:2]), n_steps=3)
+    with pytest.raises(mx.ModelError, match="fiber state but no activation"):
+        mx.simulate_batch(tug, mx.State(s0.q, s0.qd, None, s0.fiber), n_steps=3)
+    shapes = r"controls must have shape \(2,\) or \(5, 2\) shared, or \(3, 2\) or \(3, 5, 2\) per trajectory"
+    with pytest.raises(ValueError, match=shapes + r" \(actuators: RightMuscle, LeftMuscle\), got \(3, 3\)"):
+        mx.simulate_batch(tug, s0, n_steps=5, controls=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=shapes):
+        mx.simulate_batch(tug, s0, n_steps=5, controls=np.zeros((3, 4, 2)))
+    with pytest.raises(ValueError, match=r"per-trajectory controls must have shape \(3, 2\) or \(3, 5, 2\)"):
+        mx.simulate_batch(tug, s0, n_steps=5, controls=np.zeros((5, 2)), controls_batched=True)
+    with pytest.raises(ValueError, match=r"tau must have shape \(1,\) or \(5, 1\) shared"):
+        mx.simulate_batch(tug, s0, np.zeros((3, 2)), n_steps=5)
+    with pytest.raises(ValueError, match="controls of shape \\(3, 2\\) is ambiguous"):
+        mx.simulate_batch(tug, s0, n_steps=3, controls=np.zeros((3, 2)))
+    bad = np.full((3, 2), 0.5)
+    bad[2, 1] = np.nan
+    with pytest.raises(mx.ModelError, match="NaN or infinite for actuator\\(s\\) LeftMuscle"):
+        mx.simulate_batch(tug, s0, n_steps=5, controls=bad)
 
 
 def test_shared_controls_float32_and_bad_input():

@@ -20,6 +20,7 @@ reports the error against float64).
 from __future__ import annotations
 
 import dataclasses
+import os
 from functools import partial
 
 import jax
@@ -28,7 +29,9 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .integrators import State, Trajectory, _rollout, check_controls, check_run
+from .errors import ModelError
+from .integrators import State, Trajectory, _rollout_states, check_controls, check_run, check_state
+from .integrators.controls import prepare_batched_controls, prepare_controls
 
 _DISTRIBUTED = False
 
@@ -61,54 +64,90 @@ def _pad(x, n):
     return x if n == 0 else np.concatenate([x, np.repeat(x[-1:], n, 0)])
 
 
-@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "tau_batched", "param_names"))
-def _batched(model, q0, qd0, tau, params, dt, t0, n_steps, integrator, tau_fn, tau_batched, param_names):
-    def one(q, qd, tau_i, p):
+@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "tau_batched", "ctl_batched", "param_names",
+                                   "outputs"))
+def _batched(model, s0, tau, ctl, params, dt, t0, n_steps, integrator, tau_fn, tau_batched, ctl_batched, param_names,
+             outputs):
+    def one(s, tau_i, ctl_i, p):
         m = dataclasses.replace(model, **dict(zip(param_names, p))) if param_names else model
-        return _rollout(m, q, qd, tau_i, dt, t0, n_steps, integrator, tau_fn)
+        return _rollout_states(m, s, tau_i, ctl_i, dt, t0, n_steps, integrator, tau_fn, outputs)
 
-    return jax.vmap(one, (0, 0, 0 if tau_batched else None, 0))(q0, qd0, tau, params)
+    return jax.vmap(one, (0, 0 if tau_batched else None, 0 if ctl_batched else None, 0))(s0, tau, ctl, params)
+
+
+def _per_trajectory(name, x, flag, B, n_steps, width, labels=""):
+    """Whether the array input ``x`` is one per trajectory ((B, width) or (B, n_steps, width)) or
+    shared ((width,) or (n_steps, width)); ``flag`` (None: infer) settles B = n_steps. ``labels``
+    (what the columns are) goes into the error messages."""
+    shape = np.shape(x)
+    per = shape in ((B, width), (B, n_steps, width))
+    shared = shape in ((width,), (n_steps, width))
+    if not (per or shared):
+        raise ValueError(f"{name} must have shape ({width},) or ({n_steps}, {width}) shared, or ({B}, {width}) or "
+                         f"({B}, {n_steps}, {width}) per trajectory{labels}, got {shape}")
+    if flag is None:
+        if per and shared:
+            raise ValueError(f"{name} of shape {shape} is ambiguous (B = n_steps = {B}): pass {name}_batched")
+        return per
+    if flag and not per:
+        raise ValueError(f"per-trajectory {name} must have shape ({B}, {width}) or ({B}, {n_steps}, {width})"
+                         f"{labels}, got {shape}")
+    return bool(flag)
 
 
 def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: int = 1000,
                    integrator: str = "rk4", t0: float = 0.0, params: dict | None = None, devices=None,
-                   dtype=None, tau_batched: bool | None = None) -> Trajectory:
+                   dtype=None, tau_batched: bool | None = None, *, controls=None, controls_batched: bool | None = None,
+                   outputs: bool = True) -> Trajectory:
     """B trajectories at once, sharded over ``devices`` (default all); returns a :class:`Trajectory`
-    with ``q``, ``qd`` (B, n_steps+1, nq).
+    as :func:`~musculax.simulate` does, batch axis first: ``t`` (n_steps+1,) s, ``q``, ``qd``
+    (B, n_steps+1, nq) and, with a muscle state, ``activation`` (B, n_steps+1, na), ``fiber``
+    (B, n_steps+1, ne) and ``tendon_force`` (B, n_steps+1, na) N (``outputs``).
 
     Args:
-      state0: ``q``, ``qd`` (B, nq) initial states.
-      tau: controls shared by all trajectories (``None``, a callable ``(t, q, qd)``, (nq,) or
-        (n_steps, nq)), or one per trajectory: (B, nq) held constant or (B, n_steps, nq).
-        ``tau_batched`` settles the shape when B equals n_steps (default: inferred).
+      state0: ``q``, ``qd`` (B, nq) initial states (rad, m; rad/s, m/s); with muscles also
+        ``activation`` (B, na) and ``fiber`` (B, ne) (e.g. :func:`~musculax.initial_state` per row,
+        stacked), else the muscles exert no force.
+      tau: generalized forces (N·m, N) shared by all trajectories (``None``, a callable
+        ``(t, q, qd)``, (nq,) or (n_steps, nq)), or one per trajectory: (B, nq) held constant or
+        (B, n_steps, nq). ``tau_batched`` settles the shape when B equals n_steps (default: inferred).
+      controls: actuator controls in ``model.actuator_names`` order (muscle excitations in [0, 1],
+        coordinate-actuator controls) shared by all trajectories (anything
+        :func:`~musculax.simulate` takes: ``None``, (n_act,), (n_steps, n_act), a callable
+        ``u(t, state)`` or a controls ``.sto`` path), or one per trajectory: (B, n_act) held
+        constant or (B, n_steps, n_act); ``controls_batched`` as ``tau_batched``. Checked as
+        ``simulate`` checks them (NaN refused, excitations clipped with one warning).
       params: ``{model field: array (B, …)}`` per-trajectory model parameters (e.g. ``mp_mass``
         (B, nm, K), ``gravity`` (B, 3)); differentiable like any model array.
-      dtype: e.g. ``jnp.float32`` for throughput (model and states cast).
+      dtype: e.g. ``jnp.float32`` for throughput (model, states and inputs cast).
+      outputs: also return the tendon forces (one discarded extra step, as ``simulate``).
     """
     check_run(model, integrator, n_steps)
     if dtype is not None:
         model = model.astype(dtype)
     dt_ = model.body_mass.dtype
-    q0, qd0 = np.asarray(state0.q, dt_), np.asarray(state0.qd, dt_)
-    if q0.ndim != 2 or q0.shape[1] != model.nq or qd0.shape != q0.shape:
-        raise ValueError(f"state0 needs q and qd of shape (B, {model.nq}), got {q0.shape} and {qd0.shape}")
-    B = q0.shape[0]
+    q0, qd0 = np.shape(state0.q), np.shape(state0.qd)
+    if len(q0) != 2 or q0[1] != model.nq or qd0 != q0:
+        raise ValueError(f"state0 needs q and qd of shape (B, {model.nq}), got {q0} and {qd0}")
+    B = q0[0]
+    ms = model.muscles
+    if ms is not None and state0.activation is not None:   # leading dimensions named here, widths in check_state
+        for k, w, who in (("activation", ms.n, ms.names), ("fiber", ms.n_state, [ms.names[i] for i in ms.state_muscles])):
+            x = getattr(state0, k)
+            if x is not None and np.shape(x) != (B, w):
+                raise ModelError(f"state0.{k} must have shape ({B}, {w}) (B = {B} trajectories as in q; "
+                                 f"{k} of {', '.join(who) or 'no muscle'}), got {np.shape(x)}")
+    s0 = jax.tree_util.tree_map(np.asarray, check_state(model, state0))
     tau_fn = tau if callable(tau) else None
-    if tau_fn is None and tau is not None:
-        shape = np.shape(tau)
-        per = shape in ((B, model.nq), (B, n_steps, model.nq))
-        shared = shape in ((model.nq,), (n_steps, model.nq))
-        if tau_batched is None:
-            if per and shared:
-                raise ValueError(f"tau of shape {shape} is ambiguous (B = n_steps = {B}): pass tau_batched")
-            tau_batched = per
-        if tau_batched and not per:
-            raise ValueError(f"per-trajectory tau must have shape ({B}, {model.nq}) or ({B}, {n_steps}, {model.nq}), got {shape}")
-    tau_batched = bool(tau_batched) and tau_fn is None and tau is not None
-    if tau_batched:
-        tau_arr = np.asarray(tau, dt_)
+    tau_batched = tau is not None and tau_fn is None and _per_trajectory("tau", tau, tau_batched, B, n_steps, model.nq)
+    tau_arr = np.asarray(tau, dt_) if tau_batched else np.asarray(check_controls(model, tau, n_steps, dt_)[0])
+    ctl_batched = (controls is not None and not callable(controls) and not isinstance(controls, (str, os.PathLike))
+                   and _per_trajectory("controls", controls, controls_batched, B, n_steps, model.n_actuators,
+                                   f" (actuators: {', '.join(model.actuator_names) or 'none'})"))
+    if ctl_batched:
+        ctl = prepare_batched_controls(model, controls, n_steps, B, dt_)
     else:
-        tau_arr = np.asarray(check_controls(model, tau, n_steps, dt_)[0])
+        ctl = prepare_controls(model, controls, n_steps, dt_)
     names, values = (), ()
     for k, v in sorted((params or {}).items()):
         if not hasattr(model, k):
@@ -122,8 +161,13 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
     n_dev = mesh.devices.size
     pad = (-B) % n_dev
     sh = lambda x: _shard(_pad(x, pad), mesh)  # noqa: E731
-    q, qd = _batched(model, sh(q0), sh(qd0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr),
-                     tuple(sh(v) for v in values), dt, t0, n_steps, integrator, tau_fn, tau_batched, names)
+    if ctl_batched:
+        ctl = dataclasses.replace(ctl, values=sh(ctl.values))
+    states, T = _batched(model, jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr),
+                         ctl, tuple(sh(v) for v in values), dt, t0, n_steps, integrator, tau_fn, tau_batched,
+                         bool(ctl_batched), names, outputs)
     if jax.process_count() > 1:
-        q, qd = (multihost_utils.process_allgather(x, tiled=True) for x in (q, qd))
-    return Trajectory(t0 + dt * jnp.arange(n_steps + 1, dtype=dt_), q[:B], qd[:B])
+        states, T = jax.tree_util.tree_map(lambda x: multihost_utils.process_allgather(x, tiled=True), (states, T))
+    states, T = jax.tree_util.tree_map(lambda x: x[:B], (states, T))
+    return Trajectory(t0 + dt * jnp.arange(n_steps + 1, dtype=dt_), states.q, states.qd, states.activation,
+                      states.fiber, T)

@@ -166,13 +166,6 @@ def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, i
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, states), T
 
 
-def _rollout(model, q0, qd0, tau_arr, dt, t0, n_steps, integrator, tau_fn):
-    """``(q, qd)`` (n+1, nq) of the scan from ``(q0, qd0)`` without muscle state or controls."""
-    s, _ = _rollout_states(model, State(q0, qd0), tau_arr, Controls(jnp.zeros((model.n_actuators,), q0.dtype)),
-                           dt, t0, n_steps, integrator, tau_fn)
-    return s.q, s.qd
-
-
 @partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "outputs"))
 def _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs=True):
     def roll(s):
@@ -195,6 +188,31 @@ def check_controls(model, tau, n_steps, dtype):
     if tau_fn is None and tau_arr.shape not in ((model.nq,), (n_steps, model.nq)):
         raise ValueError(f"tau must have shape ({model.nq},) or ({n_steps}, {model.nq}), got {tau_arr.shape}")
     return tau_arr, tau_fn
+
+
+def check_state(model, state0: State) -> State:
+    """``state0`` cast to the model's dtype and checked (host side): ``q``, ``qd`` (…, nq) and, with a
+    muscle state, ``activation`` (…, na) and ``fiber`` (…, ne) with the same leading dimensions
+    (``fiber=None`` stands for (…, 0) when every tendon is rigid)."""
+    dt_ = model.body_mass.dtype
+    cast = lambda x: None if x is None else jnp.asarray(x, dt_)  # noqa: E731
+    s0 = State(cast(state0.q), cast(state0.qd), cast(state0.activation), cast(state0.fiber))
+    q0, qd0 = s0.q, s0.qd
+    if q0.ndim == 0 or q0.shape[-1] != model.nq or qd0.shape != q0.shape:
+        raise ValueError(f"state0 needs q and qd of shape (..., {model.nq}), got {q0.shape} and {qd0.shape}")
+    if s0.activation is not None:
+        ms = model.muscles
+        if ms is None:
+            raise ModelError("state0 carries an activation but the model has no muscles with a force model")
+        lead = q0.shape[:-1]
+        fiber = s0.fiber if s0.fiber is not None else jnp.zeros(lead + (0,), dt_)
+        if s0.activation.shape != lead + (ms.n,) or fiber.shape != lead + (ms.n_state,):
+            raise ModelError(f"state0 needs activation (..., {ms.n}) and fiber (..., {ms.n_state}), got "
+                             f"{s0.activation.shape} and {fiber.shape}")
+        s0 = dataclasses.replace(s0, fiber=fiber)
+    elif s0.fiber is not None:
+        raise ModelError("state0 has a fiber state but no activation")
+    return s0
 
 
 def check_run(model, integrator, n_steps):
@@ -270,23 +288,7 @@ def simulate(
     """
     check_run(model, integrator, n_steps)
     dt_ = model.body_mass.dtype
-    cast = lambda x: None if x is None else jnp.asarray(x, dt_)  # noqa: E731
-    s0 = State(cast(state0.q), cast(state0.qd), cast(state0.activation), cast(state0.fiber))
-    q0, qd0 = s0.q, s0.qd
-    if q0.ndim == 0 or q0.shape[-1] != model.nq or qd0.shape != q0.shape:
-        raise ValueError(f"state0 needs q and qd of shape (..., {model.nq}), got {q0.shape} and {qd0.shape}")
-    if s0.activation is not None:
-        ms = model.muscles
-        if ms is None:
-            raise ModelError("state0 carries an activation but the model has no muscles with a force model")
-        lead = q0.shape[:-1]
-        fiber = s0.fiber if s0.fiber is not None else jnp.zeros(lead + (0,), dt_)
-        if s0.activation.shape != lead + (ms.n,) or fiber.shape != lead + (ms.n_state,):
-            raise ModelError(f"state0 needs activation (..., {ms.n}) and fiber (..., {ms.n_state}), got "
-                             f"{s0.activation.shape} and {fiber.shape}")
-        s0 = dataclasses.replace(s0, fiber=fiber)
-    elif s0.fiber is not None:
-        raise ModelError("state0 has a fiber state but no activation")
+    s0 = check_state(model, state0)
     tau_arr, tau_fn = check_controls(model, tau, n_steps, dt_)
     ctl = prepare_controls(model, controls, n_steps, dt_)
     return _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)

@@ -113,15 +113,30 @@ def prepare_controls(model, controls, n_steps: int, dtype) -> Controls:
         times, values = _read_controls_file(model, controls)
         values = _check_values(model, values, os.fspath(controls))
         return Controls(jnp.asarray(values, dtype), jnp.asarray(times, dtype), kind="table")
+    return _from_array(model, controls, n_steps, dtype)
+
+
+def prepare_batched_controls(model, controls, n_steps: int, batch: int, dtype) -> Controls:
+    """Per-trajectory controls for :func:`musculax.simulate_batch`: an array (B, n_act) held
+    constant or (B, n_steps, n_act) held per step (row ``b`` for trajectory ``b``), checked as
+    :func:`prepare_controls` checks one; the returned :class:`Controls` has the batch axis first
+    in ``values`` (``vmap`` over it gives each trajectory its own)."""
+    return _from_array(model, controls, n_steps, dtype, batch)
+
+
+def _from_array(model, controls, n_steps, dtype, batch=None):
+    n = model.n_actuators
+    lead = () if batch is None else (batch,)
     try:
         values = np.asarray(controls, float)
     except (TypeError, ValueError, jax.errors.TracerArrayConversionError):
         # a traced array (under jit/grad): shape checked, values not
         values = None
     shape = np.shape(controls)
-    if shape not in ((n,), (n_steps, n)):
-        raise ModelError(f"controls must have shape ({n},) or ({n_steps}, {n}) (actuators: "
+    if shape not in (lead + (n,), lead + (n_steps, n)):
+        what = "per-trajectory controls" if lead else "controls"
+        raise ModelError(f"{what} must have shape {lead + (n,)} or {lead + (n_steps, n)} (actuators: "
                          f"{', '.join(model.actuator_names) or 'none'}), got {shape}")
     if values is not None:
         controls = _check_values(model, values, "controls")
-    return Controls(jnp.asarray(controls, dtype), kind="held" if len(shape) == 2 else "constant")
+    return Controls(jnp.asarray(controls, dtype), kind="held" if len(shape) == len(lead) + 2 else "constant")
