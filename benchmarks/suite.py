@@ -10,8 +10,10 @@ previous version (``--baseline-rev``, run from a git worktree of that commit in 
 vs MuJoCo's RK4 step for the same arm written as MJCF here; ``grad`` reverse-mode gradient of a
 trajectory loss vs the forward run; ``throughput`` simulated seconds per wall second for batches of
 arm trajectories; ``float32`` error and speed of the float32 option; ``compile`` first-compile time
-of the public functions in fresh processes. ``--smoke`` runs every part at toy sizes (CI checks
-only that it completes with finite numbers).
+of the public functions in fresh processes; ``forward`` muscle-driven simulation of 1 s vs OpenSim's
+Manager at matched accuracy, single and batched (issue 11: :mod:`benchmarks.bench_forward`, its own
+section of docs/BENCHMARKS.md). ``--smoke`` runs every part at toy sizes (CI checks only that it
+completes with finite numbers).
 
 OpenSim is called per state from Python (set Q and U, realize, read), which adds Python's overhead
 to OpenSim's side, as a user's script would. Timings are medians of repeats after a warm-up.
@@ -27,7 +29,6 @@ import math
 import os
 import platform
 import re
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -38,6 +39,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bench_forward
+from .timing import median_time
+
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 SECTION = "## Performance suite (issue 10)"
@@ -45,14 +49,7 @@ SECTION = "## Performance suite (issue 10)"
 
 # ----------------------------------------------------------------- helpers
 def _median_time(fn, repeats, warm=1):
-    for _ in range(warm):
-        fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+    return median_time(fn, repeats, warm)
 
 
 def _block(x):
@@ -438,7 +435,7 @@ def part_compile(cfg):
 
 
 PARTS = {"fd": part_fd, "paths": part_paths, "rk4": part_rk4, "grad": part_grad, "throughput": part_throughput,
-         "float32": part_float32, "compile": part_compile}
+         "float32": part_float32, "compile": part_compile, "forward": bench_forward.part_forward}
 
 FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), masses=("none", "physiological"), batch=1000, repeats=7, opensim_states=200,
             path_models=("arm26", "Rajagopal2016"), path_batch=1000, moment_arm_states=5,
@@ -453,11 +450,11 @@ FULL = dict(models=("arm26", "leg6dof9musc", "Rajagopal2016"), masses=("none", "
                                  "leg6dof9musc:physiological"),
             grad_steps=500, grad_inertial=True, tp_batches=(1, 64, 1024, 8192), tp_steps=1000, f32_batch=256,
             f32_steps=1000, f32_models=("example arm", "leg6dof9musc"),
-            compile_models=("arm26", "Rajagopal2016"), compile_timeout=600)
+            compile_models=("arm26", "Rajagopal2016"), compile_timeout=600, **bench_forward.FULL)
 SMOKE = dict(models=("leg6dof9musc",), masses=("none",), batch=8, repeats=2, opensim_states=4, path_models=("leg6dof9musc",), path_batch=4,
              moment_arm_states=1, rk4_models=("example_arm_massless",), rk4_steps=10, grad_steps=10, grad_inertial=False,
              tp_batches=(4,), tp_steps=10, f32_batch=2, f32_steps=10, f32_models=("leg6dof9musc",), compile_models=(),
-             compile_timeout=600)
+             compile_timeout=600, **bench_forward.SMOKE)
 
 
 # ----------------------------------------------------------------- report
@@ -471,10 +468,15 @@ def _fmt(v, nd=1):
     return str(v)
 
 
+def _header(meta):
+    return [f"Command: `{meta['command']}`  ", f"Date: {meta['date']}  ",
+            f"Machine: {meta['machine']}; {meta['versions']}; load average {meta['load_start']} at start, "
+            f"{meta['load_end']} at end.", ""]
+
+
 def report(results, meta):
-    out = [f"Command: `{meta['command']}`  ", f"Date: {meta['date']}  ",
-           f"Machine: {meta['machine']}; {meta['versions']}; load average {meta['load_start']} at start, "
-           f"{meta['load_end']} at end.", ""]
+    """The issue-10 section (every part but ``forward``, which has its own: :func:`bench_forward.report`)."""
+    out = _header(meta)
     if "fd" in results:
         out += ["**Forward dynamics** (q̈ at random states in range; musculax batched: one jitted vmap over the batch; "
                 "single: one `mx.forward_dynamics` call; OpenSim: per-state loop, muscles' forces off, "
@@ -546,10 +548,10 @@ def report(results, meta):
     return "\n".join(out)
 
 
-def write_section(path, body):
+def write_section(path, body, heading=SECTION):
     text = path.read_text() if path.exists() else "# Benchmarks\n"
-    section = f"{SECTION}\n\n{body.rstrip()}\n"
-    pat = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.M | re.S)
+    section = f"{heading}\n\n{body.rstrip()}\n"
+    pat = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.M | re.S)
     text = pat.sub(lambda _: section + "\n", text, count=1).rstrip() + "\n" if pat.search(text) else (
         text.rstrip() + "\n\n" + section)
     from musculax.io.files import write_atomic
@@ -563,7 +565,8 @@ def _finite(results):
         for r in rows:
             for k, v in r.items():
                 if isinstance(v, float) and not math.isfinite(v) and k not in ("previous_step_us", "previous_compile_s",
-                                                                                "speedup", "ratio_vs_musculax"):
+                                                                                "speedup", "ratio_vs_musculax",
+                                                                                "ref_check"):
                     bad.append(f"{part}.{k}={v}")
     return bad
 
@@ -611,12 +614,18 @@ def main(argv=None):
         if a.json:
             write_atomic(a.json, json.dumps({"meta": meta, "results": results}, indent=1, default=str))
     meta["load_end"] = f"{os.getloadavg()[0]:.1f}"
-    text = report(results, meta)
+    issue10 = {k: v for k, v in results.items() if k != "forward"}
+    text = report(issue10, meta) if issue10 else ""
     print(text)
     if a.json:
         write_atomic(a.json, json.dumps({"meta": meta, "results": results}, indent=1, default=str))
-    if a.write:
+    if a.write and issue10:
         write_section(a.write, text)
+    if "forward" in results:
+        fw = "\n".join(_header(meta)) + "\n" + bench_forward.report(results["forward"])
+        print(fw)
+        if a.write:
+            write_section(a.write, fw, bench_forward.SECTION)
     bad = _finite(results)
     if bad:
         print("non-finite results: " + ", ".join(bad), file=sys.stderr)

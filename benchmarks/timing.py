@@ -6,6 +6,18 @@ import statistics
 import time
 
 
+def median_time(fn, repeats, warm=0):
+    """Median wall time (s) of ``repeats`` calls ``fn()`` after ``warm`` untimed ones."""
+    for _ in range(warm):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
 def timed_call(fn, args, repeats, stat=statistics.median):
     """``stat`` (median by default; ``min`` on a shared machine) of ``repeats`` timed calls ``fn(*args)``, s."""
     import jax

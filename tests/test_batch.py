@@ -60,6 +60,19 @@ def runs():
     return _run(1), _run(4)
 
 
+def _inputs(arm):
+    """SCRIPT's inputs, drawn in the same order: B, n, q0, qd0, tau, mass scale, activation, excitations."""
+    rng = np.random.default_rng(0)
+    B, n = 6, 40
+    q0 = rng.uniform(-0.5, 0.5, (B, 2)) + np.array([0.5, 1.0])
+    qd0 = rng.normal(size=(B, 2))
+    tau = rng.normal(size=(B, n, 2))
+    scale = rng.uniform(0.5, 1.5, B)
+    a0 = rng.uniform(0.05, 0.5, (B, arm.muscles.n))
+    u = rng.uniform(0.0, 1.0, (B, n, arm.n_actuators))
+    return B, n, q0, qd0, tau, scale, a0, u
+
+
 def test_four_devices_equal_one(runs):
     one, four = runs
     assert one["devices"] == 1 and four["devices"] == 4
@@ -73,12 +86,7 @@ def test_four_devices_equal_one(runs):
 def test_batch_equals_trajectories_one_by_one(runs):
     one, _ = runs
     arm = mx.models.arm(mass_points=4)
-    rng = np.random.default_rng(0)
-    B, n = 6, 40
-    q0 = rng.uniform(-0.5, 0.5, (B, 2)) + np.array([0.5, 1.0])
-    qd0 = rng.normal(size=(B, 2))
-    tau = rng.normal(size=(B, n, 2))
-    scale = rng.uniform(0.5, 1.5, B)
+    B, n, q0, qd0, tau, scale, _, _ = _inputs(arm)
     for b in (0, 3, 5):
         m = arm.with_muscle_mass(scale[b] * np.asarray(arm.muscle_mass))
         tr = mx.simulate(m, mx.State(jnp.asarray(q0[b]), jnp.asarray(qd0[b])), jnp.asarray(tau[b]), dt=2e-3, n_steps=n)
@@ -110,14 +118,7 @@ def test_muscle_driven_arm_equals_simulate_one_by_one(runs):
     steps), which would test the integrator's conditioning instead of the batching."""
     one, _ = runs
     arm = mx.models.arm(mass_points=4)
-    rng = np.random.default_rng(0)
-    B, n = 6, 40
-    q0 = rng.uniform(-0.5, 0.5, (B, 2)) + np.array([0.5, 1.0])
-    qd0 = rng.normal(size=(B, 2))
-    rng.normal(size=(B, n, 2))
-    scale = rng.uniform(0.5, 1.5, B)
-    a0 = rng.uniform(0.05, 0.5, (B, arm.muscles.n))
-    u = rng.uniform(0.0, 1.0, (B, n, arm.n_actuators))
+    B, n, q0, qd0, _, scale, a0, u = _inputs(arm)
     batch = mx.Trajectory(None, **{k: np.asarray(v) for k, v in one["muscles"].items()})
     assert batch.q.shape == (B, n + 1, 2) and batch.fiber.shape == (B, n + 1, arm.muscles.n_state)
     for b in (0, 4):
