@@ -355,6 +355,10 @@ def _f(v, fmt):
     return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
 
+def _ratio(v):
+    return _f(v, ".1f" if v >= 1 else ".2g")
+
+
 def report(rows):
     out = ["Wall time to simulate 1 s (T column) of muscle-driven motion; musculax RK4 at the largest step "
            "whose coordinate error (max over coordinates and 10 ms outputs) against the reference is at most "
@@ -373,11 +377,11 @@ def report(rows):
             out.append(f"| {r['model']} | {r['mass']} | {r['pattern']} | {r['T']:g} | | {r['h']:.3g} | | "
                        f"| {'yes' if r['in_range'] else 'no'} | {r['batch']} "
                        f"| {_f(r['opensim_s'], '.2f')} (B × median of {r['opensim_sample']}) | {_f(r['musculax_s'], '.2f')} "
-                       f"| **{_f(r['ratio_batch'], '.1f')}×** | {_f(r['compile_batch_s'], '.1f')} |")
+                       f"| **{_ratio(r['ratio_batch'])}×** | {_f(r['compile_batch_s'], '.1f')} |")
             continue
         out.append(f"| {r['model']} | {r['mass']} | {r['pattern']} | {r['T']:g} | {r['opensim_error']:.2e} | {r['h']:.3g} "
                    f"| {r['musculax_error']:.2e}{'' if r['target_met'] else ' (target not met)'} | {_f(r['ref_check'], '.1e')} | {'yes' if r['in_range'] else 'no'} | 1 "
-                   f"| {_f(r['opensim_s'], '.3f')} | {_f(r['musculax_s'], '.3f')} | **{_f(r['ratio_single'], '.1f')}×** "
+                   f"| {_f(r['opensim_s'], '.3f')} | {_f(r['musculax_s'], '.3f')} | **{_ratio(r['ratio_single'])}×** "
                    + (f"| {_f(r['compile_single_s'], '.1f')} (+ {_f(r['compile_chunk_s'], '.0f')} search) |"
                       if r["single"] == "one call" else f"| {_f(r['compile_chunk_s'], '.0f')} (chunked: 1 program) |"))
     return "\n".join(out)
