@@ -271,8 +271,9 @@ def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
 
 
 def _active_first(model, active):
-    """``take(a)``: reorders axis 1 of per-point arrays (nm, P, …) active points first (stable), or ``None``
-    without conditional points (the model's order is already active first)."""
+    """``(take, order)``: ``take(a)`` reorders axis 1 of per-point arrays (nm, P, …) active points first
+    (stable), ``order`` (nm, P) is that permutation; ``None`` without conditional points (the model's order
+    is already active first)."""
     if "conditional" not in model.path_flags:
         return None
     order = jnp.argsort(~active, axis=1, stable=True)
@@ -513,8 +514,8 @@ def mass_point_positions(model, q):
 
 
 __all__ = [
-    "CONDITIONAL_TOLERANCE", "FORWARD_NQ", "MASS_POINT_METHODS", "MUSCLE_KINDS", "PointSet", "body_points", "closed_form_mass_points",
-    "forward_kinematics", "kind_mass_points", "kind_rows", "length_jacobian", "lengths_and_moment_arms",
+    "CONDITIONAL_TOLERANCE", "FORWARD_NQ", "MASS_POINT_METHODS", "MUSCLE_KINDS", "PointSet", "body_points",
+    "closed_form_mass_points", "forward_kinematics", "kind_mass_points", "kind_rows", "length_jacobian", "lengths_and_moment_arms",
     "lengths_from_points", "mass_point_positions", "mass_point_x", "mass_points", "moment_arms", "muscle_lengths",
     "muscle_lengths_and_segments", "muscle_subset", "path_activity", "path_activity_at", "path_lengths",
     "path_point_velocities", "path_points", "surface_point_velocities",
