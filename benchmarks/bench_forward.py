@@ -356,7 +356,7 @@ def _f(v, fmt):
 
 
 def _ratio(v):
-    return _f(v, ".1f" if v >= 1 else ".2g")
+    return _f(v, ".2g" if v is not None and v < 1 else ".1f")  # None and NaN print as "—"
 
 
 def report(rows):
