@@ -15,7 +15,9 @@ import argparse
 import dataclasses
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +25,9 @@ import numpy as np
 
 import musculax as mx
 from musculax.paths import mass_points
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from timing import timed_call  # noqa: E402
 
 
 def build(n_points: int, n_muscles: int):
@@ -40,16 +45,6 @@ def build(n_points: int, n_muscles: int):
         path = [(bb, (0.03 + 0.01 * rng.uniform(), float(y), 0.01 * rng.uniform())) for bb, y in zip(bodies, ys)]
         b.add_muscle(mx.Muscle(f"m{m}", path, mass=0.1, mass_points=10))
     return b.build()
-
-
-def timeit(f, *args, repeat):
-    jax.block_until_ready(f(*args))
-    ts = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def compiled(f, *args):
@@ -75,7 +70,7 @@ def main():
             qd = jnp.full(model.nq, 0.7)
             tau = jnp.zeros(model.nq)
             step, tc = compiled(lambda m, a, b, c: mx.forward_dynamics(m, a, b, c), model, q, qd, tau)
-            ts = timeit(step, model, q, qd, tau, repeat=args.repeat)
+            ts = timed_call(step, (model, q, qd, tau), args.repeat)
             row = f"| {n} | {nm} | {tc:.2f} | {ts * 1e6:.0f} |"
             if n:
                 kt = {}
@@ -87,7 +82,7 @@ def main():
                         return p.jac, p.bias
 
                     c, _ = compiled(kin, mm, q, qd)
-                    kt[meth] = timeit(c, mm, q, qd, repeat=args.repeat)
+                    kt[meth] = timed_call(c, (mm, q, qd), args.repeat)
                 row += f" {kt['analytic'] * 1e6:.0f} | {kt['autodiff'] * 1e6:.0f} | {kt['autodiff'] / kt['analytic']:.2f} |"
             else:
                 row += " (Type I) | | |"

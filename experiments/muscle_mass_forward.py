@@ -52,7 +52,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import musculax as mx  # noqa: E402
-from musculax.integrators.controls import Controls  # noqa: E402
+from musculax.integrators.controls import Controls, cubic_in_time  # noqa: E402
 from musculax.io import coordinate_motion_types  # noqa: E402
 from musculax.model import without_wraps  # noqa: E402
 
@@ -85,26 +85,6 @@ def patterns(n, lo, hi, T):
     phase = np.linspace(0.0, np.pi, n)
     sine = 0.5 * (lo + hi) + 0.5 * (hi - lo) * np.sin(2 * np.pi * 3.0 * t[:, None] + phase[None, :])
     return t, {"constant": const, "sine": sine}
-
-
-def cubic_in_time(samples, dt, t0=0.0):
-    """``τ(t)``: the rows of ``samples`` (n+1, nq) at ``t0 + k dt`` interpolated by uniform
-    Catmull–Rom cubics (exact at the samples; O(dt⁴) for smooth data, the order of RK4; cubic
-    extrapolation of a ghost sample at each end keeps that order on the first and last interval)."""
-    x = jnp.asarray(samples)
-    x = jnp.concatenate([4 * x[:1] - 6 * x[1:2] + 4 * x[2:3] - x[3:4], x,
-                         4 * x[-1:] - 6 * x[-2:-1] + 4 * x[-3:-2] - x[-4:-3]])
-    n = samples.shape[0] - 1
-
-    def tau(t, q=None, qd=None):
-        u = (t - t0) / dt
-        i = jnp.clip(jnp.floor(u), 0, n - 1).astype(jnp.int32)
-        s = u - i
-        p0, p1, p2, p3 = x[i], x[i + 1], x[i + 2], x[i + 3]
-        return 0.5 * (2 * p1 + (p2 - p0) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
-                      + (3 * (p1 - p2) + p3 - p0) * s ** 3)
-
-    return tau
 
 
 @jax.jit

@@ -32,7 +32,7 @@ import opensim as osim
 import pytest
 
 import musculax as mx
-from musculax.integrators.controls import Controls
+from musculax.integrators.controls import Controls, cubic_in_time
 
 PATH = Path(__file__).resolve().parents[1] / ".." / "shared" / "models" / "Tug_of_War_Millard.osim"
 DT, T, KNOT_DT = 1e-4, 0.5, 0.01
@@ -44,25 +44,6 @@ def sine_controls(n):
     t = np.linspace(0.0, T, int(round(T / KNOT_DT)) + 1)
     u = 0.5 + 0.3 * np.sin(2 * np.pi * 3.0 * t[:, None] + np.linspace(0.0, np.pi, n)[None, :])
     return Controls(jnp.asarray(u), jnp.asarray(t), kind="table")
-
-
-def cubic_in_time(samples, dt):
-    """``τ(t, q, qd)`` from rows ``samples`` (n+1, nq) at ``k dt``: uniform Catmull–Rom cubics (exact at
-    the samples, O(dt⁴) between them; a cubically extrapolated ghost row at each end)."""
-    x = jnp.asarray(samples)
-    x = jnp.concatenate([4 * x[:1] - 6 * x[1:2] + 4 * x[2:3] - x[3:4], x,
-                         4 * x[-1:] - 6 * x[-2:-1] + 4 * x[-3:-2] - x[-4:-3]])
-    n = samples.shape[0] - 1
-
-    def tau(t, q, qd):
-        u = t / dt
-        i = jnp.clip(jnp.floor(u), 0, n - 1).astype(jnp.int32)
-        s = u - i
-        p0, p1, p2, p3 = x[i], x[i + 1], x[i + 2], x[i + 3]
-        return 0.5 * (2 * p1 + (p2 - p0) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
-                      + (3 * (p1 - p2) + p3 - p0) * s ** 3)
-
-    return tau
 
 
 def analytic_delta_inertia(K):
@@ -156,3 +137,18 @@ def test_prescribed_inertial_force_reproduces_the_physiological_run(runs):
           f"RK4 error of the physiological run {runs['rk4']:.1e} m")
     assert eq < 1e-12 and ef < 1e-12 and ev < 1e-10
     assert runs["rk4"] > 10 * eq
+
+
+def test_cubic_in_time_interpolates_samples_and_reproduces_quadratics():
+    """The prescribed-force interpolant: exact at the samples, and exact between them for data quadratic in t
+    (Catmull–Rom's reproduction order; ghost rows extrapolated cubically), to rounding; bad shapes refused."""
+    dt, t0 = 0.01, 0.3
+    tk = t0 + dt * np.arange(8)
+    quad = np.stack([2.0 - 3.0 * tk + 5.0 * tk ** 2, np.sin(tk)], 1)
+    f = cubic_in_time(quad, dt, t0)
+    assert np.max(np.abs(np.asarray(jax.vmap(f)(jnp.asarray(tk))) - quad)) < 1e-13
+    t = np.linspace(t0, tk[-1], 57)
+    got = np.asarray(jax.vmap(f)(jnp.asarray(t)))[:, 0]
+    assert np.max(np.abs(got - (2.0 - 3.0 * t + 5.0 * t ** 2))) < 1e-12
+    with pytest.raises(ValueError, match="samples"):
+        cubic_in_time(np.zeros((3, 2)), dt)

@@ -140,3 +140,26 @@ def _from_array(model, controls, n_steps, dtype, batch=None):
     if values is not None:
         controls = _check_values(model, values, "controls")
     return Controls(jnp.asarray(controls, dtype), kind="held" if len(shape) == len(lead) + 2 else "constant")
+
+
+def cubic_in_time(samples, dt: float, t0: float = 0.0):
+    """``τ(t, q=None, qd=None)`` from rows ``samples`` (n+1, k), n ≥ 3, taken at ``t0 + j dt`` (s): uniform
+    Catmull–Rom cubics, exact at the samples and O(dt⁴) between them for smooth data (RK4's order; a
+    cubically extrapolated ghost row at each end keeps it on the first and last interval). For
+    ``simulate(tau=…)``: e.g. generalized forces (N·m, N) sampled along another run."""
+    x = jnp.asarray(samples)
+    if x.ndim != 2 or x.shape[0] < 4:
+        raise ValueError(f"samples must have shape (n+1, k) with n ≥ 3, got {x.shape}")
+    x = jnp.concatenate([4 * x[:1] - 6 * x[1:2] + 4 * x[2:3] - x[3:4], x,
+                         4 * x[-1:] - 6 * x[-2:-1] + 4 * x[-3:-2] - x[-4:-3]])
+    n = samples.shape[0] - 1
+
+    def tau(t, q=None, qd=None):
+        u = (t - t0) / dt
+        i = jnp.clip(jnp.floor(u), 0, n - 1).astype(jnp.int32)
+        s = u - i
+        p0, p1, p2, p3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        return 0.5 * (2 * p1 + (p2 - p0) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s ** 2
+                      + (3 * (p1 - p2) + p3 - p0) * s ** 3)
+
+    return tau
