@@ -5,9 +5,12 @@ of the wrapped ones) is cut out as its own sub-model (:func:`musculax.paths.musc
 over B states (one vmapped jitted call, per muscle and state): the kinematics alone (position stage, with body
 Jacobians), lengths only, ``J_Lq`` by the forward route (nq tangents from the points' Jacobians,
 :func:`musculax.paths.lengths_from_points`) and by the reverse route (one vjp, body-wrench pull-back). The
-last column is the largest difference of the two ``J_Lq``; ``FORWARD_NQ`` picks between them.
+last column is the largest difference of the two ``J_Lq``; ``FORWARD_NQ`` picks between them. ``--wrap-forces``:
+what ``J_Lq`` of a wrapped muscle is (``musculax.load_osim``'s option): "virtual_work" (default here, ``∂L/∂q``,
+differentiated through the wrapping) or "opensim" (OpenSim's force lines, a cheap gradient after the value pass).
 
     PYTHONPATH=src .venv/bin/python benchmarks/bench_length_routes.py [--models DIR] [--states 64] [--only arm26 …]
+                                                                      [--wrap-forces virtual_work|opensim]
 """
 
 from __future__ import annotations
@@ -63,9 +66,11 @@ def main(argv=None):
     ap.add_argument("--models", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "models")
     ap.add_argument("--states", type=int, default=64)
     ap.add_argument("--only", nargs="*", default=MODELS)
+    ap.add_argument("--wrap-forces", choices=("virtual_work", "opensim"), default="virtual_work")
     a = ap.parse_args(argv)
     print(f"Command: `{' '.join(['benchmarks/bench_length_routes.py'] + (argv or sys.argv[1:]))}`; "
           f"{time.strftime('%Y-%m-%d %H:%M')}; JAX {jax.__version__}, CPU, float64; FORWARD_NQ = {FORWARD_NQ}; "
+          f"wrap_forces {a.wrap_forces!r}; "
           f"load average {open('/proc/loadavg').read().split()[0]} at start\n")
     print("| group | muscles | kinematics (µs) | L only (µs) | L, J_Lq forward (µs) | L, J_Lq reverse (µs) | "
           "forward / reverse | compile fwd / rev (s) | max |ΔJ_Lq| |")
@@ -73,7 +78,7 @@ def main(argv=None):
     for name in a.only:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            model = mx.load_osim(next(a.models.rglob(f"{name}.osim")))
+            model = mx.load_osim(next(a.models.rglob(f"{name}.osim")), wrap_forces=a.wrap_forces)
         rng = np.random.default_rng(0)
         lo, hi = np.asarray(model.q_lower), np.asarray(model.q_upper)
         q = jnp.asarray(rng.uniform(lo, hi, (a.states, model.nq)))

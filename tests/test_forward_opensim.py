@@ -75,9 +75,12 @@ def patterns(n, lo=0.2, hi=0.8, T=0.5):
     return {"constant": const, "sine": sine}
 
 
-def opensim_run(path, values, T=0.5):
-    """OpenSim's states every DT_OUT s under piecewise-linear controls ``values`` (K, n_act)."""
+def opensim_run(path, values, T=0.5, defaults=None):
+    """OpenSim's states every DT_OUT s under piecewise-linear controls ``values`` (K, n_act), from the model's
+    default coordinate values (``defaults``: ``{coordinate: value}`` overriding them)."""
     m = osim.Model(str(path))
+    for c, v in (defaults or {}).items():
+        m.getCoordinateSet().get(c).setDefaultValue(v)
     pc = osim.PrescribedController()
     acts = m.getActuators()
     names = [acts.get(i).getName() for i in range(acts.getSize())]

@@ -24,7 +24,8 @@ def raj():
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", mx.io.OsimWarning)   # its actuators are not loaded (tested elsewhere)
-        model = mx.load_osim(MODEL)
+        # moment arms as the exact derivative of the length (OpenSim's own: tests/test_wrap_forces.py)
+        model = mx.load_osim(MODEL, wrap_forces="virtual_work")
     om = osim.Model(str(MODEL))
     s = om.initSystem()
     cs, oms = om.getCoordinateSet(), om.getMuscles()

@@ -189,7 +189,8 @@ def arm26():
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", mx.io.OsimWarning)
-        model = mx.load_osim(ARM26)
+        # moment arms as the exact derivative of the length (OpenSim's own: tests/test_wrap_forces.py)
+        model = mx.load_osim(ARM26, wrap_forces="virtual_work")
     om = osim.Model(str(ARM26))
     s = om.initSystem()
     cs, oms = om.getCoordinateSet(), om.getMuscles()

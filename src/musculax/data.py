@@ -33,10 +33,12 @@ class Data:
     (:func:`musculax.dynamics.assembly.inertial_groups`: straight muscles' end points, path-point and
     wrapped muscles' mass points) with positions and Jacobians; ``M`` (nq, nq) the mass matrix
     with muscle mass (kg·m², kg); ``length`` (nm,) m and ``length_jac`` (nm, nq) ``J_Lq``, the
-    musculotendon lengths (when asked for: the actuation stage needs them).
+    musculotendon lengths (when asked for: the actuation stage needs them); ``lengthening_jac``
+    (nm, nq) the Jacobian of ``L̇`` where it is not ``J_Lq`` (OpenSim's several-wrap paths with
+    ``wrap_forces="opensim"``, :func:`musculax.paths.wrapped.separate_speed_jacobian`), else ``None``.
 
     Velocity stage (:func:`~musculax.pipeline.fwd_velocity`): ``kin`` gains twists and
-    ``J̇_mq q̇``, ``inertia`` the points' ``J̇ q̇``; ``lengthening`` (nm,) ``L̇ = J_Lq q̇`` m/s;
+    ``J̇_mq q̇``, ``inertia`` the points' ``J̇ q̇``; ``lengthening`` (nm,) ``L̇ = J_Lq q̇`` m/s (``lengthening_jac`` where given);
     ``bias`` (nq,) the right-hand side without applied forces: Coriolis, centrifugal,
     gravity (bodies and mass points), coordinate damping and stiffness.
 
@@ -58,6 +60,7 @@ class Data:
     M: jax.Array | None = None
     length: jax.Array | None = None
     length_jac: jax.Array | None = None
+    lengthening_jac: jax.Array | None = None
     lengthening: jax.Array | None = None
     bias: jax.Array | None = None
     actuation: jax.Array | None = None

@@ -27,7 +27,7 @@ from .joints import functions as _fn
 from .paths import muscle_lengths_and_segments, path_activity_at
 from .wrapping.geometry import QUADRANTS
 from .wrapping.options import wrap_groups as _wrap_groups
-from .wrapping.options import MAX_WRAPS, OUT_OF_RANGE_POLICIES, WRAP_KINDS, WRAP_METHODS, WRAP_MODES  # noqa: F401
+from .wrapping.options import MAX_WRAPS, OUT_OF_RANGE_POLICIES, WRAP_FORCES, WRAP_KINDS, WRAP_METHODS, WRAP_MODES  # noqa: F401
 
 GROUND = "ground"
 
@@ -328,6 +328,9 @@ class Model:
     # (OpenSim 4.6's); the learned mode's out-of-range policy (OUT_OF_RANGE_POLICIES)
     wrap_groups: tuple = _static(default=())
     wrap_method: str = _static(default="geodesic")
+    # how a wrapped muscle's tension acts (WRAP_FORCES): "virtual_work" (τ = −J_Lqᵀ T, J_Lq = ∂L/∂q) or
+    # "opensim" (OpenSim's force lines; J_Lq then is OpenSim's −r, also used for L̇)
+    wrap_forces: str = _static(default="virtual_work")
     wrap_out_of_range: str = _static(default="warn")
     # studies only (docs/EXPERIMENTS.md): learned-mode J̇ q̇ terms to leave out, "eq24" (base rate from
     # a body-fixed point's velocity, supplement eq. 24) and/or "curvature" (the network's d/dt ∂N/∂x)
@@ -496,11 +499,12 @@ class ModelBuilder:
     """
 
     def __init__(self, gravity=(0.0, -9.81, 0.0), name: str = "model", allow_degenerate_bodies: bool = False,
-                 wrap_method: str = "geodesic"):
+                 wrap_method: str = "geodesic", wrap_forces: str = "virtual_work"):
         # allow_degenerate_bodies: for loaders of external models only (OpenSim files contain
         # massless welded bodies and point masses with zero inertia); user models stay strict.
         self.allow_degenerate_bodies = allow_degenerate_bodies
         self.wrap_method = wrap_method
+        self.wrap_forces = wrap_forces
         self.name = name
         self.gravity = gravity
         self.bodies: list[Body] = []
@@ -534,6 +538,7 @@ class ModelBuilder:
     def build(self) -> Model:
         return build_model(self.bodies, self.joints, self.muscles, self.couplers, self.gravity, self.info, self.name,
                            allow_degenerate_bodies=self.allow_degenerate_bodies, wrap_method=self.wrap_method,
+                           wrap_forces=self.wrap_forces,
                            coordinate_actuators=self.coordinate_actuators, actuator_order=self.actuator_order)
 
 
@@ -589,10 +594,13 @@ def _joint_axes(j: Joint, coords: list[Coordinate], where):
 
 def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.0), info=(), name="model",
                 allow_degenerate_bodies=False, wrap_method="geodesic", coordinate_actuators=(),
-                actuator_order=None) -> Model:
+                actuator_order=None, wrap_forces="virtual_work") -> Model:
     """Validate a description and compile it into a :class:`Model` (raises :class:`ModelError`).
 
     ``wrap_method``: cylinder construction of wrapped muscles ("geodesic" or "opensim").
+    ``wrap_forces``: how a wrapped muscle's tension acts, "virtual_work" (τ = −(∂L/∂q)ᵀ T) or "opensim"
+    (along the straight pieces of the path, tangent points fixed on the wrap body, as OpenSim applies it:
+    its moment arms and lengthening speed; :data:`~musculax.wrapping.options.WRAP_FORCES`).
     ``coordinate_actuators``: :class:`~musculax.actuators.CoordinateActuator` s;
     ``actuator_order``: actuator names in control order (default: muscles with a force model,
     then coordinate actuators; see :mod:`musculax.actuators`).
@@ -779,6 +787,8 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     kinds_m, npts_m, pflags_m, inertial = [], [], [], []
     if wrap_method not in WRAP_METHODS:
         raise ModelError(f"unknown wrap_method {wrap_method!r}; known: {', '.join(WRAP_METHODS)}")
+    if wrap_forces not in WRAP_FORCES:
+        raise ModelError(f"unknown wrap_forces {wrap_forces!r}; known: {', '.join(WRAP_FORCES)}")
     for mi, m in enumerate(muscles):
         where = f"muscle {m.name!r}"
         if not isinstance(m.name, str) or not m.name or m.name in muscle_names:
@@ -973,6 +983,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         inertial=tuple(inertial),
         coupled=bool(dependent) or any(c.locked for c in coords) or not all_names,
         wrap_method=wrap_method,
+        wrap_forces=wrap_forces,
         body_names=tuple(body_names),
         coordinate_names=tuple(c.name for c in indep),
         all_coordinate_names=tuple(all_names),

@@ -39,10 +39,11 @@ def fwd_position(model, d: Data, lengths: bool = False) -> Data:
     M = assembly.skeleton_mass_matrix(model, kin)
     dM = assembly.muscle_mass_matrix(model, inertia)
     M = M if dM is None else M + dM
-    L = JL = None
+    L = JL = JS = None
     if lengths and model.n_muscles:
-        L, JL = path_lengths(model, kin)
-    return dataclasses.replace(d, kin=kin, inertia=inertia, M=M, length=L, length_jac=JL)
+        L, JL, JS = path_lengths(model, kin, speed=True)
+    return dataclasses.replace(d, kin=kin, inertia=inertia, M=M, length=L, length_jac=JL,
+                               lengthening_jac=None if JS is JL else JS)
 
 
 def fwd_velocity(model, d: Data) -> Data:
@@ -53,7 +54,8 @@ def fwd_velocity(model, d: Data) -> Data:
     f = assembly.skeleton_bias(model, kin) + assembly.passive_forces(model, d.q, qd)
     df = assembly.muscle_bias(model, inertia)
     f = f if df is None else f + df
-    Ld = None if d.length_jac is None else d.length_jac @ qd
+    J = d.length_jac if d.lengthening_jac is None else d.lengthening_jac
+    Ld = None if J is None else J @ qd
     return dataclasses.replace(d, qd=qd, kin=kin, inertia=inertia, bias=f, lengthening=Ld)
 
 
@@ -86,7 +88,8 @@ def fwd_actuation(model, d: Data) -> Data:
     must have run with ``lengths=True``) into the tension ``T`` (na,) N and the fibre-state
     derivative; the activation dynamics give ``ȧ`` from the excitations. The muscle shortens
     its path, so its generalized force is ``τ = −J_Lqᵀ T`` with ``J_Lq = ∂L/∂q`` (the moment
-    arms are ``−J_Lq``). Coordinate actuators add ``optimal_force · u`` on their coordinate,
+    arms are ``−J_Lq``; for wrapped muscles of a model with ``wrap_forces="opensim"``, OpenSim's
+    force lines instead, :mod:`musculax.paths.wrapped`). Coordinate actuators add ``optimal_force · u`` on their coordinate,
     through ``∂q_all/∂q`` when coordinates are coupled. Without a muscle state the muscles exert
     no force (the skeleton-only program), without controls every control is 0.
     """

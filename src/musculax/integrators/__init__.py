@@ -253,8 +253,9 @@ def initial_state(model, q=None, qd=None, activation=None) -> State:
 
 @model_function
 def _lengths(model, q, qd):
-    """Muscle lengths L (nm,) m and lengthening speeds L̇ = J_Lq q̇ (nm,) m/s: the paths only, no dynamics."""
-    L, J = path_lengths(model, kinematics_position(model, q))
+    """Muscle lengths L (nm,) m and lengthening speeds L̇ (nm,) m/s (as the pipeline's velocity stage): the
+    paths only, no dynamics."""
+    L, _, J = path_lengths(model, kinematics_position(model, q), speed=True)
     return L, J @ qd
 
 

@@ -1084,7 +1084,7 @@ def _wrap_surface(d: OsimDocument, w, cache):
 def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str = "conserve",
               fraction: float | None = None,
               density: float = MUSCLE_DENSITY, specific_tension: float = SPECIFIC_TENSION,
-              strict: bool = True, warn: bool = True, wrap_method: str = "opensim",
+              strict: bool = True, warn: bool = True, wrap_method: str = "opensim", wrap_forces: str = "opensim",
               unsupported_forces: str = "warn"):
     """Load an OpenSim model file as a musculax :class:`~musculax.Model`.
 
@@ -1107,6 +1107,12 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str
             warning) or ``"error"`` (one :class:`ModelError` naming them all).
         wrap_method: cylinder construction of wrapped muscles, "opensim" (OpenSim 4.6's,
             for parity with the file) or "geodesic" (the true shortest path).
+        wrap_forces: how a wrapped muscle's tension acts on the skeleton, "opensim" (as
+            OpenSim applies it: along the straight pieces of the path, the tangent points fixed
+            on the wrap body; OpenSim's ``computeMomentArm`` and lengthening speed, so that a
+            simulation reproduces OpenSim's) or "virtual_work" (τ = −(∂L/∂q)ᵀ T, the exact
+            derivative of the path length: energy-consistent; the two differ where OpenSim's
+            wrapped path is not an exact shortest path, e.g. up to 2.6e-4 m on arm26's BIClong).
 
     Wrapping (Type III, exact mode; :func:`musculax.set_wrap_mode` switches
     origin–insertion muscles with one wrap to the learned mode): the active
@@ -1132,7 +1138,8 @@ def load_osim(path, muscle_mass=None, mass_points: int = 10, *, mass_policy: str
     if unwrapped:
         not_applied.append("wrapping not yet applied (straight path-point path used): " + "; ".join(unwrapped))
     masses, scale, info = muscle_masses(d, loadable, muscle_mass, fraction, density, specific_tension)
-    b = ModelBuilder(gravity=d.gravity, name=d.name, allow_degenerate_bodies=True, wrap_method=wrap_method)
+    b = ModelBuilder(gravity=d.gravity, name=d.name, allow_degenerate_bodies=True, wrap_method=wrap_method,
+                     wrap_forces=wrap_forces)
     for body in d.bodies:
         s = scale[body.name]
         if s != 1.0:

@@ -37,7 +37,7 @@ from ..kinematics import Kinematics, _batch, forward_kinematics, kinematics_posi
 from .points import PointSet, body_points
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
-from .wrapped import wrapped_lengths, wrapped_mass_points, wrapped_points, wrapped_positions
+from .wrapped import force_line_lengths, separate_speed_jacobian, wrapped_lengths, wrapped_mass_points, wrapped_points, wrapped_positions
 from ..packing import model_function
 
 MASS_POINT_METHODS = ("analytic", "autodiff")
@@ -210,15 +210,23 @@ def surface_point_velocities(model, kin: Kinematics):
 
 
 def _surface_points(model, kin: Kinematics, order):
-    """``(surface frame PointSet (nm,4W), PathWrap ranges (nm,W,P))`` for wrapped models, else ``None``.
+    """``(surface frame PointSet (nm,4W), PathWrap ranges (nm,W,P), path-point bodies (nm,P))`` for wrapped
+    models, else ``None``.
 
     ``order`` (nm, P): the active-first permutation of the path points (None: model order)."""
     if "wrap" not in model.path_flags:
         return None
-    rng = model.wrap_range
+    return (body_points(kin, *_surface_frame_points(model)),) + _wrap_ranges_and_bodies(model, order)
+
+
+def _wrap_ranges_and_bodies(model, order):
+    """PathWrap ranges (nm, W, P) and path-point bodies (nm, P) in the order of the points (``order``: the
+    active-first permutation, None: model order)."""
+    rng, body = model.wrap_range, model.path_body
     if order is not None:
         rng = jnp.take_along_axis(rng, order[:, None, :], axis=2)
-    return body_points(kin, *_surface_frame_points(model)), rng
+        body = jnp.take_along_axis(body, order, axis=1)
+    return rng, body
 
 
 def path_points(model, kin: Kinematics) -> PointSet:
@@ -254,9 +262,11 @@ def _segments(mask, x):
     return d, jnp.where(pos, lsafe, 0.0), pos
 
 
-def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
+def lengths_from_points(model, pts: PointSet, jacobian: bool = True, speed: bool = False):
     """Muscle–tendon lengths ``L`` (nm,) and ``J_Lq`` (nm, nq) (``None`` unless ``jacobian``),
     ``L̇ = J_Lq q̇``, over the active points (METHOD §6); wrapped rows from :mod:`.wrapped`.
+    ``speed``: also the lengthening-speed Jacobian (:func:`.wrapped.separate_speed_jacobian`; ``J_Lq``
+    itself where it is the same).
 
     The forward route, from the points' own Jacobians (``pts.jac``): the pipeline uses the reverse route of
     :func:`path_lengths`, which gives the same numbers; this one stays as its independent check."""
@@ -265,9 +275,14 @@ def lengths_from_points(model, pts: PointSet, jacobian: bool = True):
     if jacobian:
         u = jnp.where(valid[..., None], d / jnp.where(valid, l, 1.0)[..., None], 0.0)
         JL = jnp.einsum("msi,msiq->mq", u, pts.jac[:, 1:] - pts.jac[:, :-1])
+    JS = JL
     if "wrap" in model.path_flags:  # Type III rows (METHOD §5.3, exact mode)
-        L, JL = wrapped_lengths(model, pts, L, JL)
-    return L, JL
+        if speed and jacobian and separate_speed_jacobian(model):
+            L, JL, JS = wrapped_lengths(model, pts, L, JL, JS=JL)
+        else:
+            L, JL = wrapped_lengths(model, pts, L, JL)
+            JS = JL
+    return (L, JL, JS) if speed else (L, JL)
 
 
 def _active_first(model, active):
@@ -284,21 +299,28 @@ def _active_first(model, active):
     return take, order
 
 
-def _lengths_of_points(model, X, Xs, active):
+def _lengths_of_points(model, X, Xs, active, lines=None, with_lines=False, speed=False):
     """Lengths (nm,) m from world points in the model's order: path points ``X`` (nm, P, 3), wrap-frame
-    points ``Xs`` (nm, 4W, 3) (wrapped models), run-time activity ``active`` (nm, P) bool."""
+    points ``Xs`` (nm, 4W, 3) (wrapped models), run-time activity ``active`` (nm, P) bool.
+
+    ``with_lines``: also return the wrapped muscles' OpenSim force lines (:func:`.wrapped.wrapped_lengths`);
+    ``lines`` given: the wrapped rows are :func:`.wrapped.force_line_lengths` of them instead (no wrapping;
+    ``speed``: their lengthening-speed version)."""
     perm = _active_first(model, active)
-    rng = model.wrap_range if "wrap" in model.path_flags else None
+    wrap = "wrap" in model.path_flags
+    order = None
     if perm is not None:
         take, order = perm
         X, active = take(X), take(active)
-        rng = None if rng is None else jnp.take_along_axis(rng, order[:, None, :], axis=2)
-    pts = PointSet(X, None, None, active, None if rng is None else (PointSet(Xs), rng))
+    pts = PointSet(X, None, None, active, (PointSet(Xs),) + _wrap_ranges_and_bodies(model, order) if wrap else None)
     _, l, _ = _segments(active, X)
     L = jnp.sum(l, -1)
-    if rng is not None:
-        L, _ = wrapped_lengths(model, pts, L, None)
-    return L
+    if not wrap:
+        return (L, []) if with_lines else L
+    if lines is not None:
+        return force_line_lengths(model, pts, L, lines, speed)
+    out = wrapped_lengths(model, pts, L, None, with_lines=with_lines)
+    return (out[0], out[2]) if with_lines else out[0]
 
 
 def _pull_back(kin: Kinematics, body, loc, G):
@@ -320,8 +342,9 @@ def _pull_back(kin: Kinematics, body, loc, G):
 FORWARD_NQ = 4
 
 
-def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, route: str | None = None):
-    """``(L (nm,) m, J_Lq (nm, nq) or None)`` of a sub-model (one path kind).
+def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, route: str | None = None,
+                             speed: bool = False):
+    """``(L (nm,) m, J_Lq (nm, nq) or None[, lengthening-speed Jacobian])`` of a sub-model (one path kind).
 
     ``route``: "forward" (:func:`lengths_from_points`) or "reverse" (below); default forward for models
     with at most :data:`FORWARD_NQ` coordinates, else reverse.
@@ -336,7 +359,7 @@ def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, rout
     if route not in ("forward", "reverse"):
         raise ValueError(f"unknown route {route!r}; known: forward, reverse")
     if jacobian and route == "forward":
-        return lengths_from_points(model, path_points(model, kin))
+        return lengths_from_points(model, path_points(model, kin), speed=speed)
     b = model.path_body
     if "moving" in model.path_flags:
         loc, dloc, _, _ = _moving_locations(model, kin)
@@ -351,32 +374,60 @@ def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, rout
     else:
         Xs = jnp.zeros((b.shape[0], 0, 3), X.dtype)
     if not jacobian:
-        return _lengths_of_points(model, X, Xs, active), None
-    L, back = jax.vjp(lambda x, xs: _lengths_of_points(model, x, xs, active), X, Xs)
-    G, Gs = back(jnp.ones_like(L))
-    JL, gb = _pull_back(kin, b, loc, G)
-    if dloc is not None:
-        JL = JL + jnp.einsum("mpi,mpiq->mq", gb, dloc)
-    if wrap:
-        JL = JL + _pull_back(kin, bs, ls, Gs)[0]
-    return L, JL
+        return (_lengths_of_points(model, X, Xs, active), None) + ((None,) if speed else ())
+
+    def jacobian_of(back):
+        G, Gs = back(jnp.ones_like(L))
+        J, gb = _pull_back(kin, b, loc, G)
+        if dloc is not None:
+            J = J + jnp.einsum("mpi,mpiq->mq", gb, dloc)
+        if wrap:
+            J = J + _pull_back(kin, bs, ls, Gs)[0]
+        return J
+
+    JS = None
+    if wrap and model.wrap_forces == "opensim":
+        # OpenSim's force lines: the wrapping is evaluated once for values (L and the lines); the backward
+        # pass runs through the straight pieces only
+        L, lines = _lengths_of_points(model, X, Xs, active, with_lines=True)
+        _, back = jax.vjp(lambda x, xs: _lengths_of_points(model, x, xs, active, lines=lines), X, Xs)
+        if speed and separate_speed_jacobian(model):
+            JS = jacobian_of(jax.vjp(lambda x, xs: _lengths_of_points(model, x, xs, active, lines=lines, speed=True),
+                                     X, Xs)[1])
+    else:
+        L, back = jax.vjp(lambda x, xs: _lengths_of_points(model, x, xs, active), X, Xs)
+    JL = jacobian_of(back)
+    if not speed:
+        return L, JL
+    return L, JL, JL if JS is None else JS
 
 
-def path_lengths(model, kin: Kinematics, jacobian: bool = True, route: str | None = None):
+def path_lengths(model, kin: Kinematics, jacobian: bool = True, route: str | None = None, speed: bool = False):
     """``(L (nm,) m, J_Lq (nm, nq) or None)`` of all muscles, each path kind evaluated once on its own
-    sub-model (:func:`muscle_subset`); ``route`` of ``J_Lq``: see :func:`_lengths_and_jacobian_of`."""
+    sub-model (:func:`muscle_subset`); ``route`` of ``J_Lq``: see :func:`_lengths_and_jacobian_of`.
+
+    ``speed``: also return the Jacobian of the lengthening speed, ``L̇ = J_s q̇`` (nm, nq): ``J_Lq`` itself
+    (the same array) except where OpenSim's lengthening speed is not its moment arms times ``q̇``
+    (:func:`.wrapped.separate_speed_jacobian`)."""
     groups = kind_rows(model)
-    parts = [(rows, _lengths_and_jacobian_of(muscle_subset(model, rows), kin, jacobian, route)) for _, rows in groups]
+    if speed and not (jacobian and separate_speed_jacobian(model)):
+        L, JL = path_lengths(model, kin, jacobian, route)
+        return L, JL, JL
+    parts = [(rows, _lengths_and_jacobian_of(muscle_subset(model, rows), kin, jacobian, route, speed))
+             for _, rows in groups]
     if len(parts) == 1:
         return parts[0][1]
     L = jnp.zeros(model.n_muscles, kin.p.dtype)
     JL = jnp.zeros((model.n_muscles, model.nq), kin.p.dtype) if jacobian else None
-    for rows, (Ls, Js) in parts:
+    JS = JL
+    for rows, part in parts:
         ix = np.asarray(rows)
-        L = L.at[ix].set(Ls)
+        L = L.at[ix].set(part[0])
         if jacobian:
-            JL = JL.at[ix].set(Js)
-    return L, JL
+            JL = JL.at[ix].set(part[1])
+            if speed:
+                JS = JS.at[ix].set(part[2])
+    return (L, JL, JS) if speed else (L, JL)
 
 
 def muscle_lengths_and_segments(model, q):
@@ -405,19 +456,22 @@ def _lengths_and_jacobian(model, q):
 
 @model_function
 def length_jacobian(model, q):
-    """``J_Lq = ∂L/∂q`` (…, nm, nq)."""
+    """``J_Lq`` (…, nm, nq): ``∂L/∂q``, except for wrapped muscles of a model with ``wrap_forces="opensim"``
+    (OpenSim's force lines, whose ``−J_Lq`` is OpenSim's ``computeMomentArm``). ``L̇ = J_Lq q̇`` and the
+    muscles' generalized force ``−J_Lqᵀ T`` both use it."""
     return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q, model=model)
 
 
 @model_function
 def moment_arms(model, q):
-    """Moment arms ``r = −∂L/∂q`` (…, nm, nq) in m (rotational) or dimensionless (translational), OpenSim's sign."""
+    """Moment arms ``r = −J_Lq`` (…, nm, nq) in m (rotational) or dimensionless (translational), OpenSim's sign:
+    ``−∂L/∂q``, or OpenSim's own for wrapped muscles with ``wrap_forces="opensim"`` (:func:`length_jacobian`)."""
     return -length_jacobian(model, q)
 
 
 @model_function
 def lengths_and_moment_arms(model, q):
-    """``(L (…, nm) m, r = −∂L/∂q (…, nm, nq))`` in one evaluation of the paths (cheaper than calling
+    """``(L (…, nm) m, r = −J_Lq (…, nm, nq))`` (:func:`moment_arms`) in one evaluation of the paths (cheaper than calling
     :func:`muscle_lengths` and :func:`moment_arms`, which each evaluate them)."""
 
     def one(qq):

@@ -23,7 +23,13 @@ Two modes compute the mass points (``model.wrap_groups``; :func:`set_wrap_mode`)
   analytic composition of METHOD §5.3 (:func:`learned_mass_points`).
 
 Muscle length and moment arms always come from the library (closed form;
-the network only supplies the mass points, i.e. the inertia).
+the network only supplies the mass points, i.e. the inertia). The moment arms
+(``−J_Lq``, through which the tension acts and with which ``L̇ = J_Lq q̇``) are,
+per ``model.wrap_forces``, the length's exact derivative ("virtual_work") or
+OpenSim's (``"opensim"``): the tension along the straight pieces of the path with
+the tangent points fixed on the wrap body (:class:`..wrapping.muscle_path.ForceLines`),
+found in the value pass and differentiated with the pieces held fixed, so no
+derivative runs through the wrapping iterations.
 Exact wherever the path is smooth; the wrap/no-wrap transition and the
 switch of the chosen segment are kinks (Jacobian jumps), as in OpenSim.
 """
@@ -43,7 +49,7 @@ from .points import PointSet, body_points
 from ..wrapping import network as _net
 from ..wrapping.geometry import midpoint_fractions
 from ..wrapping.options import OUT_OF_RANGE_POLICIES, WRAP_MODES, wrap_groups
-from ..wrapping.muscle_path import _frame, single_wrap_length, wrapped_geometry
+from ..wrapping.muscle_path import _frame, force_line_length, single_wrap_length, wrapped_geometry
 
 
 # ------------------------------------------------------------------- groups
@@ -55,7 +61,7 @@ def _groups(model, mode=None):
 def _inputs(model, pts, ix, W):
     """Gathered ``Y`` (n,P+4W,3), its Jacobian (n,P+4W,3,nq) (``None`` for positions only) and bias, mask,
     ranges (n,W,P) of muscles ``ix`` (the group's first ``W`` wrap slots)."""
-    surf, in_range = pts.wrap
+    surf, in_range, _ = pts.wrap
     F = 4 * W
     Y = jnp.concatenate([pts.x[ix], surf.x[ix, :F]], 1)
     JY = None if pts.jac is None else jnp.concatenate([pts.jac[ix], surf.jac[ix, :F]], 1)
@@ -90,42 +96,109 @@ def _along_q(f, Y, JY):
     return jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
 
 
-def _length_of(model, kinds, quads):
-    """``(L, segment lengths)`` of one muscle of a wrap group, a function of ``(Y, mask, in_range, dims,
-    (sid, quadrant))``: :func:`single_wrap_length` for one wrap (no node bookkeeping, same numbers),
-    else :func:`wrapped_geometry`."""
+def _length_of(model, kinds, quads, lines=False):
+    """``(L, segment lengths[, ForceLines])`` of one muscle of a wrap group, a function of ``(Y, mask,
+    in_range, dims, (sid, quadrant))``: :func:`single_wrap_length` for one wrap (no node bookkeeping, same
+    numbers), else :func:`wrapped_geometry`."""
     method, arcs = model.wrap_method, model.wrap_arc_segments
     if len(kinds) == 1:
-        return lambda Y, m, r, d, sq: single_wrap_length(kinds[0], quads[0], method, Y, m, r, d, sq[0], arcs, sq[1])
+        return lambda Y, m, r, d, sq: single_wrap_length(kinds[0], quads[0], method, Y, m, r, d, sq[0], arcs, sq[1],
+                                                         lines=lines)
     alpha = model.mp_alpha[0, :1]
-    return lambda Y, m, r, d, sq: wrapped_geometry(kinds, quads, method, Y, m, r, d, sq[0], alpha, arcs, quad_ints=sq[1])[:2]
+
+    def f(Y, m, r, d, sq):
+        out = wrapped_geometry(kinds, quads, method, Y, m, r, d, sq[0], alpha, arcs, quad_ints=sq[1], lines=lines)
+        return out[:2] + out[3:]
+
+    return f
 
 
-def wrapped_lengths(model, pts, L, JL, seg=None):
+def _node_bodies(model, pts, ix, W):
+    """Body (n, P+2W) of each node of muscles ``ix``: path points, then each wrap slot's two tangent points."""
+    wb = model.wrap_body[ix, :W]
+    return jnp.concatenate([pts.wrap[2][ix], jnp.repeat(wb, 2, axis=1)], 1)
+
+
+def _off_body(lines, bodies):
+    """``lines`` without the pieces whose two ends are on one body (``bodies`` (P+2W,) per node): OpenSim
+    applies no force along them. (For two body-fixed points the piece's length is constant, so its
+    derivative vanishes anyway, except where the direction is not the current one: OpenSim's stale reads
+    with several wraps, see :func:`..wrapping.muscle_path.wrapped_geometry`; and moving points.)"""
+    same = bodies[lines.a] == bodies[lines.b]
+    return lines._replace(u=jnp.where(same[:, None], 0.0, lines.u))
+
+
+def _force_line_jacobian(lines, Y, JY, speed=False):
+    """OpenSim's ``−r`` (nq,) of one muscle (``speed``: its lengthening-speed Jacobian): the gradient of
+    :func:`force_line_length` in ``Y`` (one cheap backward pass) through the points' Jacobians ``J_Y`` (M, 3, nq)."""
+    G = jax.grad(lambda yy: force_line_length(lines, yy, speed))(Y)
+    return jnp.tensordot(G, JY, axes=((0, 1), (0, 1)))
+
+
+def separate_speed_jacobian(model) -> bool:
+    """Whether OpenSim's lengthening speed of some wrapped muscle is not its moment arms times ``q̇`` (static):
+    "opensim" forces on OpenSim's several-wrap paths, whose pieces are read at stale locations
+    (:class:`..wrapping.muscle_path.ForceLines`)."""
+    return (model.wrap_forces == "opensim" and model.wrap_method == "opensim"
+            and any(len(k) > 1 for k, _, _, _ in model.wrap_groups))
+
+
+def wrapped_lengths(model, pts, L, JL, seg=None, with_lines=False, JS=None):
     """Replace the rows of wrapped muscles in ``L`` (nm,), ``J_Lq`` (nm,nq) [and segment lengths].
 
-    Both modes: the library's length. ``J_Lq = ∂L/∂Y · J_Y`` by forward-mode
-    autodiff; ``JL=None`` skips it (positions only).
+    Both modes: the library's length. ``J_Lq``, per ``model.wrap_forces``: ``∂L/∂Y · J_Y`` by forward-mode
+    autodiff ("virtual_work"), or OpenSim's force lines ("opensim", :func:`_force_line_jacobian`);
+    ``JL=None`` skips it (positions only). ``JS`` (nm, nq) given ("opensim" only): also fill its rows with
+    the lengthening-speed Jacobian (:func:`separate_speed_jacobian`), returned after ``J_Lq``.
+    ``with_lines``: also return ``[(muscle indices, ForceLines batched over them)]`` per group (for
+    :func:`force_line_lengths`).
     """
+    lines_out = []
+    opensim = model.wrap_forces == "opensim"
+    if JS is not None and not (opensim and JL is not None):
+        raise ValueError("a separate lengthening-speed Jacobian exists only with wrap_forces='opensim'")
     for kinds, quads, _, ix in _groups(model):
         Y, JY, _, mask, rng = _inputs(model, pts, ix, len(kinds))
         _, dims, sid = _geometry(model, kinds, quads, ix)
-        g = _length_of(model, kinds, quads)
+        need_lines = with_lines or (opensim and JL is not None)
+        g = _length_of(model, kinds, quads, lines=need_lines)
+        nb = _node_bodies(model, pts, ix, len(kinds))
 
-        def one(Yi, JYi, mi, ri, di, si, g=g):
+        def one(Yi, JYi, mi, ri, di, si, bi, g=g, need_lines=need_lines):
             f = lambda yy: g(yy, mi, ri, di, si)  # noqa: E731
-            Li, sg = f(Yi)
-            if JL is None:
-                return Li, sg, None
-            return Li, sg, _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
+            out = f(Yi)
+            Li, sg, fl = out[0], out[1], (_off_body(out[2], bi) if need_lines else None)
+            jl = js = None
+            if JL is not None and opensim:
+                jl = _force_line_jacobian(fl, Yi, JYi)
+                js = None if JS is None else _force_line_jacobian(fl, Yi, JYi, speed=True)
+            elif JL is not None:
+                jl = _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
+            return Li, sg, jl, js, fl
 
-        Li, si, jl = jax.vmap(one, (0, None if JY is None else 0, 0, 0, 0, 0))(Y, JY, mask, rng, dims, sid)
+        Li, si, jl, js, fl = jax.vmap(one, (0, None if JY is None else 0, 0, 0, 0, 0, 0))(Y, JY, mask, rng, dims,
+                                                                                          sid, nb)
         L = L.at[ix].set(Li)
         if JL is not None:
             JL = JL.at[ix].set(jl)
+        if JS is not None:
+            JS = JS.at[ix].set(js)
         if seg is not None:
             seg = seg.at[ix].set(si)
-    return (L, JL) if seg is None else (L, JL, seg)
+        lines_out.append((ix, fl))
+    out = (L, JL) + (() if JS is None else (JS,)) + (() if seg is None else (seg,))
+    return out + (lines_out,) if with_lines else out
+
+
+def force_line_lengths(model, pts, L, lines, speed=False):
+    """``L`` (nm,) with the wrapped rows replaced by :func:`force_line_length` of ``lines`` (from
+    :func:`wrapped_lengths` ``with_lines``) at ``pts``: no wrapping geometry, only the straight pieces, so
+    that its vector–Jacobian product is OpenSim's force per point (the reverse route of "opensim" forces;
+    ``speed``: of its lengthening speed)."""
+    for (kinds, _, _, ix), (_, fl) in zip(_groups(model), lines):
+        Y = _inputs(model, pts, ix, len(kinds))[0]
+        L = L.at[ix].set(jax.vmap(lambda f, y: force_line_length(f, y, speed))(fl, Y))
+    return L
 
 
 def _exact_positions(model, pts, kinds, quads, ix):

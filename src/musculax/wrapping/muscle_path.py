@@ -75,6 +75,52 @@ def _frame(F):
     return o, jnp.stack([F[1] - o, F[2] - o, F[3] - o], axis=1)
 
 
+class ForceLines(NamedTuple):
+    """The straight pieces of one wrapped muscle's current path, along which OpenSim's GeometryPath applies
+    the tension (``addInEquivalentForces``): ``+T u`` at a piece's start, ``−T u`` at its end, each on the body
+    that holds the point, tangent points held fixed on their wrap body. An arc (between the two tangent
+    points of one wrap, both on its body) carries none. Its moment arms (``computeMomentArm``) and
+    lengthening speed are the derivative of :func:`force_line_length` with these held constant.
+
+    OpenSim's lengthening speed sums the relative velocity along every pair of consecutive points at
+    the same directions, arcs and same-body pairs included (``u_speed``); for a single wrap that is
+    the same derivative, with several wraps its directions are stale reads (:func:`wrapped_geometry`)
+    and it is not.
+
+    Nodes: the P path points, then two tangent points per wrap slot (P + 2W).
+    """
+
+    local: jax.Array    # (P+2W, 3) m: each tangent point in its slot's surface frame (rows < P unused)
+    a: jax.Array        # (S,) int: start node of each piece
+    b: jax.Array        # (S,) int: end node
+    u: jax.Array        # (S, 3) world unit direction a → b of the force (0 where there is none)
+    u_speed: jax.Array  # (S, 3) the same for the lengthening speed
+
+
+def force_line_length(lines: ForceLines, Y, speed: bool = False):
+    """``Σ u·(p_b − p_a)`` (m) over the pieces of ``lines``, the tangent points moved with their surface frames.
+
+    ``Y`` (P+4W, 3) as :func:`wrapped_geometry`. At the ``Y`` the lines were found at this is the path's
+    straight length; its derivative in ``Y`` with ``lines`` held fixed is OpenSim's force direction per point
+    (so ``∂/∂Y · J_Y`` is OpenSim's ``−r``), which is what it is for. ``speed``: with ``u_speed`` (its
+    derivative times ``Ẏ`` is OpenSim's lengthening speed).
+    """
+    N = lines.local.shape[0]
+    W = (Y.shape[0] - N) // 2
+    P = N - 2 * W
+    tangents = []
+    for w in range(W):
+        o, Rs = _frame(Y[P + 4 * w:P + 4 * w + 4])
+        tangents.append(o + lines.local[P + 2 * w:P + 2 * w + 2] @ Rs.T)
+    nodes = jnp.concatenate([Y[:P]] + tangents)
+    return jnp.sum((lines.u_speed if speed else lines.u) * (nodes[lines.b] - nodes[lines.a]))
+
+
+def _unit(d, ok):
+    n, pos = _safe_len(d)
+    return jnp.where((ok & pos)[..., None], d / jnp.where(pos, n, 1.0)[..., None], 0.0)
+
+
 #: OpenSim's GeometryPath: with two or more wraps, up to 8 passes until the length changes by < 0.5 mm
 MAX_PASSES = 8
 PASS_TOL = 5e-4  # m
@@ -223,7 +269,8 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen)
 
 
-def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None, quad_ints=None):
+def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None, quad_ints=None,
+                     lines=False):
     """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
 
     OpenSim 4.6's GeometryPath: each wrap object in PathWrapSet order, on the current path (active path
@@ -256,9 +303,10 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
       :func:`surface_path`); alpha: (K,) fractions.
       quad_ints: optional (W, 2) int (axis, sign) per slot (:data:`..geometry.QUADRANTS`), used where
         ``quads`` has None: one compiled program for groups that differ only by quadrant.
+      lines (static): also return the path's :class:`ForceLines`.
     Returns:
       ``L`` () m, segment lengths (P-1,) m between consecutive active points (wrapped ones
-      include their wraps), mass points (K, 3) m world.
+      include their wraps), mass points (K, 3) m world[, :class:`ForceLines`].
     """
     P, W = mask.shape[0], len(kinds)
     X = Y[:P]
@@ -319,17 +367,31 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
         gam = jnp.where(pc.length > 0, (pc.l1 + beta * pc.arc) / jnp.where(pc.length > 0, pc.length, 1.0), 0.0)
         local = jax.vmap(surface_point_at, (None, None, 0))(kinds[w], pc, gam)
         x = jnp.where((is_arc[j] & (own[j] == w))[:, None], o + local @ Rs.T, x)
-    return L, seg_orig, x
+    if not lines:
+        return L, seg_orig, x
+    # OpenSim's force directions come from the points' ground locations as its length sums read them
+    # (cached ones when stale), applied at their current locations on their bodies
+    pres = st.present[order]
+    rp = _read_pos(st, stale)[order]
+    u_speed = _unit(rp[1:] - rp[:-1], pres[:-1] & pres[1:])
+    u = jnp.where(is_arc[:, None], 0.0, u_speed)
+    slot = np.maximum(np.arange(P + 2 * W) - P, 0) // 2
+    local = jnp.stack([(st.pos[n] - frames[slot[n]][0]) @ frames[slot[n]][1] if n >= P else jnp.zeros(3)
+                       for n in range(P + 2 * W)])
+    return L, seg_orig, x, ForceLines(local, order[:-1], order[1:], u, u_speed)
 
 
-def single_wrap_length(kind, quad, method, Y, mask, in_range, dims, sid, arc_segments=None, quad_ints=None):
+def single_wrap_length(kind, quad, method, Y, mask, in_range, dims, sid, arc_segments=None, quad_ints=None,
+                       lines=False):
     """:func:`wrapped_geometry`'s length and segment lengths for a muscle with one wrap (W = 1), no mass points.
 
     One wrap is one pass with nothing to order: the path is the active polyline with the chosen segment
     ``c`` (:func:`_choose`) replaced by its surface path, so ``L = Σ_k l_k − l_c + (|t1 − x_c| + arc +
     |x_{c+1} − t2|)``; the same operations as the general pass on the same numbers, without its node
     bookkeeping (sorts, inserted nodes, arc-length fractions). Arguments as :func:`wrapped_geometry`
-    (``dims`` (1, 3), ``in_range`` (1, P), ``quad_ints`` (1, 2)); ``sid`` is unused (one surface).
+    (``dims`` (1, 3), ``in_range`` (1, P), ``quad_ints`` (1, 2)); ``sid`` is unused (one surface);
+    ``lines`` (static): also return the :class:`ForceLines` (the P − 1 segments, the wrapped one emptied,
+    then ``x_c → t1`` and ``t2 → x_{c+1}``).
     """
     del sid
     P = mask.shape[0]
@@ -354,4 +416,12 @@ def single_wrap_length(kind, quad, method, Y, mask, in_range, dims, sid, arc_seg
     t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
     over = _safe_len(t1 - X[c])[0] + pc.arc + _safe_len(X[c + 1] - t2)[0]
     seg = seg.at[c].set(jnp.where(wraps, over, seg[c]))
-    return jnp.sum(seg), seg
+    if not lines:
+        return jnp.sum(seg), seg
+    u = jnp.concatenate([_unit(X[1:] - X[:-1], valid & ((k != c) | ~wraps)),
+                         _unit(jnp.stack([t1 - X[c], X[c + 1] - t2]), wraps)])
+    local = jnp.zeros((P + 2, 3), X.dtype).at[P].set(pc.t1).at[P + 1].set(pc.t2)
+    a = jnp.concatenate([jnp.arange(P - 1), jnp.stack([c, P + 1])])
+    b = jnp.concatenate([jnp.arange(1, P), jnp.stack([P, c + 1])])
+    # (the t1 → t2 pair, both on the surface's body at current locations, adds nothing to the speed)
+    return jnp.sum(seg), seg, ForceLines(local, a, b, u, u)

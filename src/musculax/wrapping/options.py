@@ -4,6 +4,11 @@ WRAP_KINDS = ("cylinder", "sphere", "ellipsoid")
 #: wraps per muscle (each adds two nodes to the path and one surface evaluation per pass)
 MAX_WRAPS = 8
 WRAP_METHODS = ("geodesic", "opensim")
+#: how a wrapped muscle's tension acts on the skeleton: "virtual_work", τ = −(∂L/∂q)ᵀ T (METHOD §6, the
+#: exact derivative of the path length), or "opensim", along the straight pieces of the path with the
+#: tangent points held fixed on the wrap body, as OpenSim's GeometryPath applies it (its moment arms and
+#: lengthening speed); the two agree where the wrapped path is an exact shortest path
+WRAP_FORCES = ("virtual_work", "opensim")
 #: how a Type III muscle's mass points are computed: the wrapping library itself ("exact", Jacobians
 #: by autodiff) or a learned network (METHOD §5.3, analytic J_base / J_ori / J_ins composition)
 WRAP_MODES = ("exact", "learned")
