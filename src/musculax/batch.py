@@ -30,7 +30,7 @@ from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .errors import ModelError
-from .integrators import State, Trajectory, _rollout_states, check_controls, check_run, check_state
+from .integrators import State, Trajectory, check_controls, check_result, check_run, check_state, rollout
 from .integrators.controls import prepare_batched_controls, prepare_controls
 
 _DISTRIBUTED = False
@@ -65,12 +65,12 @@ def _pad(x, n):
 
 
 @partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "tau_batched", "ctl_batched", "param_names",
-                                   "outputs"))
+                                   "outputs", "max_steps"))
 def _batched(model, s0, tau, ctl, params, dt, t0, n_steps, integrator, tau_fn, tau_batched, ctl_batched, param_names,
-             outputs):
+             outputs, accuracy=None, max_steps=None):
     def one(s, tau_i, ctl_i, p):
         m = dataclasses.replace(model, **dict(zip(param_names, p))) if param_names else model
-        return _rollout_states(m, s, tau_i, ctl_i, dt, t0, n_steps, integrator, tau_fn, outputs)
+        return rollout(m, s, tau_i, ctl_i, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy, max_steps)
 
     return jax.vmap(one, (0, 0 if tau_batched else None, 0 if ctl_batched else None, 0))(s0, tau, ctl, params)
 
@@ -96,9 +96,9 @@ def _per_trajectory(name, x, flag, B, n_steps, width, labels=""):
 
 
 def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: int = 1000,
-                   integrator: str = "rk4", t0: float = 0.0, params: dict | None = None, devices=None,
+                   integrator: str | None = None, t0: float = 0.0, params: dict | None = None, devices=None,
                    dtype=None, tau_batched: bool | None = None, *, controls=None, controls_batched: bool | None = None,
-                   outputs: bool = True) -> Trajectory:
+                   outputs: bool = True, accuracy: float | None = None, max_steps: int | None = None) -> Trajectory:
     """B trajectories at once, sharded over ``devices`` (default all); returns a :class:`Trajectory`
     as :func:`~musculax.simulate` does, batch axis first: ``t`` (n_steps+1,) s, ``q``, ``qd``
     (B, n_steps+1, nq) and, with a muscle state, ``activation`` (B, n_steps+1, na), ``fiber``
@@ -121,8 +121,13 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
         (B, nm, K), ``gravity`` (B, 3)); differentiable like any model array.
       dtype: e.g. ``jnp.float32`` for throughput (model, states and inputs cast).
       outputs: also return the tendon forces (one discarded extra step, as ``simulate``).
+      accuracy, max_steps: adaptive stepping as in :func:`~musculax.simulate` (``integrator``
+        ``"tsit5"``, ``"dopri5"`` or ``"bosh3"``; ``accuracy`` alone picks Tsit5): each trajectory
+        takes its own steps (a vmapped solve runs until the last one finishes), saved every
+        ``dt``; ``stats`` fields are (B,). A trajectory that runs out of ``max_steps`` raises
+        :class:`~musculax.errors.IntegrationError` naming it and the time it reached.
     """
-    check_run(model, integrator, n_steps)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps)
     if dtype is not None:
         model = model.astype(dtype)
     dt_ = model.body_mass.dtype
@@ -163,11 +168,13 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
     sh = lambda x: _shard(_pad(x, pad), mesh)  # noqa: E731
     if ctl_batched:
         ctl = dataclasses.replace(ctl, values=sh(ctl.values))
-    states, T = _batched(model, jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr),
-                         ctl, tuple(sh(v) for v in values), dt, t0, n_steps, integrator, tau_fn, tau_batched,
-                         bool(ctl_batched), names, outputs)
+    out = _batched(model, jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr),
+                   ctl, tuple(sh(v) for v in values), dt, t0, n_steps, integrator, tau_fn, tau_batched,
+                   bool(ctl_batched), names, outputs, accuracy, max_steps)
     if jax.process_count() > 1:
-        states, T = jax.tree_util.tree_map(lambda x: multihost_utils.process_allgather(x, tiled=True), (states, T))
-    states, T = jax.tree_util.tree_map(lambda x: x[:B], (states, T))
+        out = jax.tree_util.tree_map(lambda x: multihost_utils.process_allgather(x, tiled=True), out)
+    states, T, stats, ok = jax.tree_util.tree_map(lambda x: x[:B], out)
+    if stats is not None:
+        check_result(ok, stats, t0 + n_steps * dt, traced=False, max_steps=max_steps)
     return Trajectory(t0 + dt * jnp.arange(n_steps + 1, dtype=dt_), states.q, states.qd, states.activation,
-                      states.fiber, T)
+                      states.fiber, T, stats)

@@ -7,3 +7,8 @@ class ModelError(ValueError):
 
 class MotionError(ValueError):
     """A motion or storage file is invalid; the message names the column or row."""
+
+
+class IntegrationError(RuntimeError):
+    """A forward integration could not reach its final time (adaptive stepping ran out of
+    ``max_steps``); the message names the time reached."""

@@ -32,6 +32,7 @@ from ..kinematics import kinematics_position
 from ..packing import model_function
 from ..paths import path_lengths
 from ..pipeline import forward
+from .adaptive import ADAPTIVE, DEFAULT_MAX_STEPS, SolverStats, check_accuracy, check_result, rollout_adaptive
 from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401 (ControlWarning: re-exported)
 
 
@@ -56,7 +57,9 @@ class State:
 class Trajectory:
     """A simulated trajectory: ``t`` (n+1,) s, ``q`` and ``qd`` (…, n+1, nq), initial state first;
     with muscles, ``activation`` (…, n+1, na), ``fiber`` (…, n+1, ne) and ``tendon_force``
-    (…, n+1, na) N at every state (``None`` otherwise)."""
+    (…, n+1, na) N at every state (``None`` otherwise). ``stats``: the solver's work
+    (:class:`~musculax.integrators.adaptive.SolverStats`, fields of shape (…)) for an adaptive
+    integrator, ``None`` for a fixed-step one."""
 
     t: jax.Array
     q: jax.Array
@@ -64,6 +67,7 @@ class Trajectory:
     activation: jax.Array | None = None
     fiber: jax.Array | None = None
     tendon_force: jax.Array | None = None
+    stats: SolverStats | None = None
 
 
 def _derivative(model, state: State, tau, t, controls):
@@ -133,7 +137,9 @@ def rk4_step(model, t, state: State, inputs: Callable, dt) -> State:
 
 
 STEPS = {"rk4": _rk4, "semi_implicit_euler": _euler}
-INTEGRATORS = tuple(STEPS)
+FIXED = tuple(STEPS)
+#: fixed-step integrators, then the adaptive (error-controlled) pairs of :mod:`.adaptive`
+INTEGRATORS = FIXED + ADAPTIVE
 
 
 def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, integrator, tau_fn, outputs=False):
@@ -166,19 +172,34 @@ def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, i
     return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), s0, states), T
 
 
-@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "outputs"))
-def _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs=True):
+def rollout(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, integrator, tau_fn, outputs=False,
+            accuracy=None, max_steps=DEFAULT_MAX_STEPS):
+    """One trajectory (unbatched) by either kind of integrator: ``(states (n+1, …), tendon forces or
+    None, SolverStats or None, ok)``; ``ok`` (bool scalar) is True for fixed steps."""
+    if integrator in ADAPTIVE:
+        return rollout_adaptive(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy,
+                                max_steps)
+    states, T = _rollout_states(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)
+    return states, T, None, jnp.asarray(True)
+
+
+@partial(jax.jit, static_argnames=("n_steps", "integrator", "tau_fn", "outputs", "max_steps", "check_in_graph"))
+def _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs=True, accuracy=None,
+              max_steps=DEFAULT_MAX_STEPS, check_in_graph=False):
     def roll(s):
-        return _rollout_states(model, s, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)
+        return rollout(model, s, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy, max_steps)
 
     lead = s0.q.shape[:-1]
     if lead:
         flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[len(lead):]), s0)
-        states, T = jax.vmap(roll)(flat)
-        states, T = jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), (states, T))
+        out = jax.vmap(roll)(flat)
+        states, T, stats, ok = jax.tree_util.tree_map(lambda x: x.reshape(lead + x.shape[1:]), out)
     else:
-        states, T = roll(s0)
-    return Trajectory(t0 + dt * jnp.arange(n_steps + 1), states.q, states.qd, states.activation, states.fiber, T)
+        states, T, stats, ok = roll(s0)
+    if stats is not None and check_in_graph:
+        check_result(ok, stats, t0 + n_steps * dt, traced=True, max_steps=max_steps)
+    traj = Trajectory(t0 + dt * jnp.arange(n_steps + 1), states.q, states.qd, states.activation, states.fiber, T, stats)
+    return traj, ok
 
 
 def check_controls(model, tau, n_steps, dtype):
@@ -215,11 +236,31 @@ def check_state(model, state0: State) -> State:
     return s0
 
 
-def check_run(model, integrator, n_steps):
+def check_run(model, integrator, n_steps, accuracy=None, max_steps=None):
+    """Host-side checks of the run arguments; returns ``(integrator, accuracy, max_steps)`` with the
+    adaptive defaults filled in (``integrator=None``: RK4, or Tsit5 when an ``accuracy`` is given;
+    an adaptive integrator without ``accuracy``: 1e-3, OpenSim's default)."""
+    if integrator is None:
+        integrator = "rk4" if accuracy is None else "tsit5"
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; choose from {INTEGRATORS}")
     if not isinstance(n_steps, int) or n_steps < 1:
         raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+    if integrator in FIXED:
+        if accuracy is not None:
+            raise ValueError(f"accuracy applies to the adaptive integrators {ADAPTIVE}; {integrator!r} takes fixed "
+                             "steps of dt (drop accuracy, or choose an adaptive integrator)")
+        if max_steps is not None:
+            raise ValueError(f"max_steps applies to the adaptive integrators {ADAPTIVE}, not {integrator!r}")
+        return integrator, None, DEFAULT_MAX_STEPS
+    accuracy = 1e-3 if accuracy is None else accuracy
+    max_steps = DEFAULT_MAX_STEPS if max_steps is None else max_steps
+    check_accuracy(accuracy, max_steps)
+    return integrator, accuracy, max_steps
+
+
+def _traced(*trees):
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(trees))
 
 
 def initial_state(model, q=None, qd=None, activation=None) -> State:
@@ -264,11 +305,13 @@ def simulate(
     tau: Callable | jax.Array | None = None,
     dt: float = 1e-3,
     n_steps: int = 1000,
-    integrator: str = "rk4",
+    integrator: str | None = None,
     t0: float = 0.0,
     *,
     controls=None,
     outputs: bool = True,
+    accuracy: float | None = None,
+    max_steps: int | None = None,
 ) -> Trajectory:
     """Integrate from ``state0`` for ``n_steps`` steps of ``dt`` seconds; returns a :class:`Trajectory`.
 
@@ -285,10 +328,24 @@ def simulate(
     integrator and control function; differentiable in ``state0``, ``tau`` and ``controls``
     arrays and model arrays. Batches of controls or parameters, on several devices:
     :mod:`musculax.batch`.
+
+    ``integrator``: ``"rk4"`` (the default) or ``"semi_implicit_euler"`` at fixed steps of ``dt``,
+    or an adaptive pair ``"tsit5"`` (the default when ``accuracy`` is given), ``"dopri5"``,
+    ``"bosh3"`` (:mod:`.adaptive`): steps chosen for the error tolerance ``accuracy`` (default
+    1e-3, OpenSim's; what it means there), the states saved every ``dt`` seconds as with fixed
+    steps, and ``Trajectory.stats`` counting derivative evaluations, accepted and rejected steps.
+    ``max_steps`` (default 100 000) bounds its attempted steps; a solve that runs out raises
+    :class:`~musculax.errors.IntegrationError` naming the time reached. ``accuracy`` or
+    ``max_steps`` with a fixed-step integrator, and ``accuracy`` ≤ 0, raise ``ValueError``.
     """
-    check_run(model, integrator, n_steps)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps)
     dt_ = model.body_mass.dtype
     s0 = check_state(model, state0)
     tau_arr, tau_fn = check_controls(model, tau, n_steps, dt_)
     ctl = prepare_controls(model, controls, n_steps, dt_)
-    return _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs)
+    traced = _traced(model, s0, tau_arr, ctl, dt, t0, accuracy)
+    traj, ok = _simulate(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy, max_steps,
+                         check_in_graph=traced)
+    if traj.stats is not None and not traced:
+        check_result(ok, traj.stats, t0 + n_steps * dt, traced=False, max_steps=max_steps)
+    return traj
