@@ -203,3 +203,32 @@ def test_muscles_match_opensim_manager(tug):
         assert eq < 1e-8 and ef < 1e-8 and ea < (1e-8 if kind == "constant" else 3e-7), (kind, eq, ea, ef)
         assert tr.tendon_force.shape == (51, 2) and np.all(np.isfinite(np.asarray(tr.tendon_force)))
         assert np.all(np.asarray(tr.tendon_force) > 0)
+
+
+def test_simulate_command_accuracy(tug, tmp_path, capsys):
+    """``musculax simulate … --accuracy A``: adaptive Tsit5, ``--dt`` the output interval (1001 rows
+    over 0.5 s), states equal to OpenSim's Manager as in the Python run; bad combinations exit 2."""
+    from musculax.cli import main
+    from musculax.io.storage import read_storage
+
+    model, runs = tug
+    sto, (q, qd, a, fl) = runs["constant"]
+    out = tmp_path / "tug.sto"
+    start_file = tmp_path / "start.sto"
+    from musculax.forward_tool import state_labels
+    labels = state_labels(model, {"block_tz": "ground_block"})
+    write_storage(start_file, Storage(["start"], ["time", *labels], np.concatenate([[0.0], q[0], qd[0], a[0], fl[0]])[None]))
+    # 1000 intervals in 20 chunks of 50: the chunk program is test_muscles_match_opensim_manager's
+    argv = ["--no-cache", "simulate", str(MODELS / "Tug_of_War_Millard.osim"), "--controls", sto, "--t-final", "0.5",
+            "--dt", "5e-4", "--accuracy", "1e-10", "--initial-states", str(start_file), "-o", str(out)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "tsit5 at accuracy 1e-10:" in err and "derivative evaluations" in err
+    st = read_storage(out)
+    assert st.data.shape[0] == 1001 and "accuracy=1e-10" in " ".join(st.header)
+    np.testing.assert_allclose(st.data[::20, 0], knots(0.5), rtol=0, atol=1e-12)
+    assert float(np.abs(st.data[::20, 1] - q[:, 0]).max()) < 1e-8
+    for bad, msg in ((["--integrator", "rk4"], "--accuracy chooses an adaptive integrator"),
+                     (["--accuracy", "0"], "--accuracy must be a positive number")):
+        assert main(argv[:-2] + bad + ["-o", str(out), "-q"]) == 2
+        assert msg in capsys.readouterr().err

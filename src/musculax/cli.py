@@ -233,8 +233,14 @@ def main(argv=None) -> int:
     sm.add_argument("--muscle-mass", type=_muscle_mass, default={}, metavar="none|physiological|FRACTION",
                     help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
                          "of each segment's mass into its muscles")
-    sm.add_argument("--integrator", choices=["rk4", "semi_implicit_euler"], default="rk4")
-    sm.add_argument("--dt", type=float, default=1e-4, help="time step, s (default 1e-4)")
+    sm.add_argument("--integrator", choices=["rk4", "semi_implicit_euler", "tsit5", "dopri5", "bosh3"], default=None,
+                    help="fixed-step rk4 (default) or semi_implicit_euler; adaptive tsit5 (default with --accuracy), "
+                         "dopri5 or bosh3")
+    sm.add_argument("--dt", type=float, default=1e-4,
+                    help="time step, s (default 1e-4); with --accuracy the output interval of the states")
+    sm.add_argument("--accuracy", type=float, default=None, metavar="A",
+                    help="adaptive, error-controlled steps to tolerance A (OpenSim's Manager default: 1e-3); "
+                         "picks tsit5 unless --integrator names another adaptive one")
     sm.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
     a = sub.add_parser("animate", help="render a result as a video (.mp4, .gif) or a still (.png), headless")
     a.add_argument("result", help="storage file (.sto/.mot) with a column per coordinate (deg or rad per its header)")
@@ -282,13 +288,14 @@ def main(argv=None) -> int:
             p.error("--duration and --dt must be positive")
         run_demo(args.out, duration=args.duration, dt=args.dt, integrator=args.integrator)
     elif args.command == "simulate":
-        from .errors import ModelError, MotionError
+        from .errors import IntegrationError, ModelError, MotionError
         from .forward_tool import run_simulate
 
         try:
             run_simulate(args.model, args.out, args.t_final, args.controls, args.excitation, args.muscle_mass,
-                         args.integrator, args.dt, quiet=args.quiet, initial_states=args.initial_states)
-        except (ModelError, MotionError) as e:
+                         args.integrator, args.dt, quiet=args.quiet, initial_states=args.initial_states,
+                         accuracy=args.accuracy)
+        except (ModelError, MotionError, IntegrationError) as e:
             print(f"musculax simulate: error: {e}", file=sys.stderr)
             return 2
     elif args.command == "id":

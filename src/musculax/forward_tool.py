@@ -9,11 +9,15 @@ and ``…/speed``, ``/forceset/<muscle>/activation``, ``/forceset/<muscle>/fiber
 column per muscle) beside it (``<out>_tendon_forces.sto``).
 
 Defaults: RK4 at 1e-4 s, which agrees with OpenSim's Manager at accuracy 1e-9 to ~1e-8 rad RMS
-on Tug_of_War_Millard and leg6dof9musc (tests/test_forward_opensim.py).
+on Tug_of_War_Millard and leg6dof9musc (tests/test_forward_opensim.py). With ``accuracy`` the
+integrator is adaptive (Tsit5 unless an adaptive ``integrator`` is named;
+:mod:`musculax.integrators.adaptive`, OpenSim's Manager is error-controlled too) and ``dt`` is the
+output interval: states are written every ``dt`` seconds, the steps in between are the solver's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -87,23 +91,34 @@ def _chunks(n, most=20):
 
 
 def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), mass_kwargs=None,
-                 integrator="rk4", dt=DEFAULT_DT, progress=None, quiet=False, initial_states=None):
+                 integrator=None, dt=DEFAULT_DT, progress=None, quiet=False, initial_states=None, accuracy=None):
     """Simulate ``t_final`` s and write the states and tendon forces (see the module docstring).
 
     ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
     ``NAME=VALUE`` strings, held constant; ``initial_states``: a states ``.sto`` whose first row
     is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
-    Returns ``(states path, tendon-force path)``.
+    ``integrator``: ``None`` (RK4, or Tsit5 with ``accuracy``), a fixed-step or an adaptive one
+    (:func:`musculax.simulate`); ``accuracy``: adaptive stepping to that tolerance, ``dt`` the
+    output interval. Returns ``(states path, tendon-force path)``.
     """
     import jax
     import jax.numpy as jnp
 
-    from .integrators import State, initial_state, simulate
+    from .integrators import ADAPTIVE, FIXED, State, initial_state, simulate
 
     if controls is not None and excitations:
         raise ModelError("give either a controls file or excitations, not both")
     if not (t_final > 0 and dt > 0 and math.isfinite(t_final)):
         raise ModelError(f"--t-final and --dt must be positive, got {t_final} and {dt}")
+    if accuracy is not None and not (math.isfinite(accuracy) and accuracy > 0):
+        raise ModelError(f"--accuracy must be a positive number, got {accuracy}")
+    if integrator is None:
+        integrator = "rk4" if accuracy is None else ADAPTIVE[0]
+    if accuracy is not None and integrator in FIXED:
+        raise ModelError(f"--accuracy chooses an adaptive integrator ({', '.join(ADAPTIVE)}); --integrator "
+                         f"{integrator} takes fixed steps of --dt")
+    if integrator in ADAPTIVE and accuracy is None:
+        accuracy = 1e-3   # OpenSim's Manager default
     model = load_osim(model_path, warn=not quiet, **(mass_kwargs or {}))
     doc = parse_osim(model_path, strict=False)
     joints_of = {c.name if hasattr(c, "name") else c: j.name for j in doc.joints for c in j.coordinates}
@@ -122,10 +137,15 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
         bar = tqdm(total=n, unit="step", desc="musculax simulate", file=sys.stderr)
     labels = state_labels(model, joints_of)
     s = initial_state(model) if initial_states is None else _initial_states(model, labels, initial_states)
-    parts = []
+    parts, work = [], np.zeros(3, int)
     for c in range(k):
-        tr = simulate(model, s, dt=dt, n_steps=step, integrator=integrator, t0=c * step * dt, controls=u)
+        tr = simulate(model, s, dt=dt, n_steps=step, integrator=integrator, t0=c * step * dt, controls=u,
+                      accuracy=accuracy)
         jax.block_until_ready(tr.q)
+        if tr.stats is not None:   # adaptive: each chunk restarts the solver from the chunk's end state
+            st = tr.stats
+            work += [int(st.n_evals), int(st.n_accepted), int(st.n_rejected)]
+            tr = dataclasses.replace(tr, stats=None)
         sl = slice(0 if c == 0 else 1, None)  # each chunk starts where the last one ended
         parts.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[sl], tr))
         last = jax.tree_util.tree_map(lambda x: x[-1], tr)
@@ -139,7 +159,9 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     cols = [cat("q"), cat("qd")] + ([cat("activation"), cat("fiber")] if model.muscles is not None else [])
     labels = ["time"] + labels
     data = np.column_stack([t] + cols)
-    head = [f"musculax simulate: model={model_path} integrator={integrator} dt={dt}", "version=1",
+    how = f"integrator={integrator} dt={dt}" + (f" accuracy={accuracy:g} (dt: output interval)"
+                                                 if accuracy is not None else "")
+    head = [f"musculax simulate: model={model_path} {how}", "version=1",
             f"nRows={t.size}", f"nColumns={len(labels)}", "inDegrees=no"]
     write_storage(out_path, Storage(head, labels, data))
     root, ext = os.path.splitext(os.fspath(out_path))
@@ -154,4 +176,7 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     if not quiet:
         print(f"musculax simulate: {t.size} states -> {out_path}" + (f", tendon forces -> {force_path}"
                                                                       if force_path else ""), file=sys.stderr)
+        if accuracy is not None:
+            print(f"musculax simulate: {integrator} at accuracy {accuracy:g}: {work[0]} derivative evaluations, "
+                  f"{work[1]} accepted and {work[2]} rejected steps", file=sys.stderr)
     return os.fspath(out_path), force_path
