@@ -21,6 +21,13 @@ Per model (leg6dof9musc, arm26) and excitation pattern:
   is musculax itself at a small step ``h_ref`` (checked on the massless model against OpenSim's
   1e-9 run: column "ref check"), and the target error is OpenSim's default-accuracy error on the
   massless model; the OpenSim time in the ratio is the massless model's.
+* **Adaptive** (massless rows): musculax's error-controlled Tsit5 (``mx.simulate(..., accuracy=A)``,
+  states saved every 10 ms) at the loosest ``A`` of a quarter-decade ladder (``fw_accuracies``,
+  loose to tight; ``A`` is traced, so one compiled program) whose error against OpenSim's 1e-9 run
+  is at most ``e_osim``; timed as one call (``outputs=False``). Work: musculax's derivative
+  evaluations and accepted/rejected steps (``Trajectory.stats``) against OpenSim's "number of
+  realizations" and steps taken/attempted, read from the Manager's log of one more (untimed)
+  default-accuracy run (cumulative over its ``integrate`` calls).
 * **Timing**: musculax single = one ``mx.simulate`` call of N steps (``outputs=False``), median
   of repeats after a compiling call (arm26: the search's program, 10 steps per call chained on the
   device, so that one program is compiled instead of two); batch = one ``mx.simulate_batch`` call of B trajectories with
@@ -58,6 +65,8 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 SECTION = "## Muscle-driven forward simulation vs OpenSim's Manager (issue 11)"
 T_END, DT_OUT, CHUNK = 1.0, 0.01, 10
+#: adaptive accuracies, loose to tight (quarter decades from 1e-1 to 1e-9)
+ACCURACIES = tuple(float(f"{10 ** (-k / 4):.3g}") for k in range(4, 37))
 LADDER = (100, 200, 300, 400, 500, 600, 800, 1000, 1200, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 8000, 10000)
 
 LEG_LEVELS = {"bifemlh_r": 0.1, "bifemsh_r": 0.1, "glut_max2_r": 0.05, "psoas_r": 0.05, "rect_fem_r": 0.01,
@@ -151,6 +160,27 @@ class OpenSimCase:
             s = mgr.integrate(k * DT_OUT)
             rows.append(m.getStateVariableValues(s).to_numpy())
         return time.perf_counter() - t0, np.array(rows)
+
+    def work(self, accuracy=None):
+        """OpenSim's integrator work for one run: ``(realizations, steps taken, steps attempted)``
+        from the Manager's log (its last report, cumulative since ``initialize``)."""
+        import re
+
+        osim = self.osim
+        with tempfile.TemporaryDirectory() as tmp:
+            log = Path(tmp) / "manager.log"
+            osim.Logger.removeFileSink()   # one file sink at a time (by default ./opensim.log): this run's log
+            osim.Logger.addFileSink(str(log))
+            try:
+                self.run(accuracy)
+            finally:
+                osim.Logger.removeFileSink()
+            text = log.read_text()
+        real = re.findall(r"number of realizations: (\d+)", text)
+        steps = re.findall(r"number of steps taken / attempted: (\d+) / (\d+)", text)
+        if not real or not steps:
+            return None, None, None
+        return int(real[-1]), int(steps[-1][0]), int(steps[-1][1])
 
     def columns(self, model, Y):
         """``(q, qd, activation, fibre length)`` columns of states ``Y`` in musculax's order."""
@@ -283,6 +313,9 @@ def run_case(cfg, name, mass):
                        ratio_single=t_osim / t_mx)
             rows.append(row)
             print("forward", {k: v for k, v in row.items() if k != "tested"}, flush=True)
+            if mass == "none" and cfg.get("fw_accuracies"):
+                rows.append(adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, row))
+                print("forward", {k: v for k, v in rows[-1].items() if k != "tested"}, flush=True)
             B = cfg["fw_batch"].get(f"{name}:{mass}", cfg["fw_batch"].get(name))
             if kind != "constant" or not B:
                 continue
@@ -309,6 +342,46 @@ def run_case(cfg, name, mass):
                              finite=bool(np.all(np.isfinite(np.asarray(qb)))), ratio_batch=t_ob / t_b))
             print("forward", rows[-1], flush=True)
     return rows
+
+
+def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row):
+    """The adaptive (Tsit5) row of one massless case: the loosest accuracy of ``cfg["fw_accuracies"]``
+    whose error against OpenSim's 1e-9 run is at most ``e_osim``; wall time of one call; work of both."""
+    import jax
+
+    import musculax as mx
+    from musculax.integrators.controls import prepare_controls
+
+    T = cfg["fw_T"]
+    n_out = int(round(T / DT_OUT))
+    ctl = prepare_controls(model, controls, n_out, model.body_mass.dtype)
+
+    def run(acc):
+        return mx.simulate(model, s0, dt=DT_OUT, n_steps=n_out, controls=ctl, accuracy=acc, outputs=False)
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(run(1e-3).q)
+    first = time.perf_counter() - t0
+    tested, acc, tr = {}, None, None
+    for a in cfg["fw_accuracies"]:   # loose to tight: the first that meets OpenSim's error
+        tr = run(a)
+        with np.errstate(invalid="ignore"):
+            e = float(np.abs(np.asarray(tr.q) - q_ref).max())
+        tested[f"{a:.3g}"] = e if np.isfinite(e) else float("inf")
+        acc = a
+        if e <= e_osim:
+            break
+    reached = tested[f"{acc:.3g}"] <= e_osim
+    t_mx = median_time(lambda: jax.block_until_ready(run(acc).q), cfg["fw_repeats"])
+    real, taken, attempted = o.work()
+    st = tr.stats
+    return dict(model=rk4_row["model"], mass="none", pattern=rk4_row["pattern"], T=T, adaptive="tsit5", accuracy=acc,
+                opensim_error=e_osim, opensim_s=t_osim, in_range=rk4_row["in_range"], ref_check=rk4_row["ref_check"],
+                tested_accuracies=tested, musculax_error=tested[f"{acc:.3g}"], target_met=bool(reached),
+                musculax_s=t_mx, compile_single_s=first - t_mx, ratio_single=t_osim / t_mx,
+                n_evals=int(st.n_evals), n_accepted=int(st.n_accepted), n_rejected=int(st.n_rejected),
+                opensim_realizations=real, opensim_steps=taken, opensim_attempted=attempted,
+                rk4_evals=4 * rk4_row["steps"])
 
 
 CHILD = """
@@ -369,6 +442,8 @@ def report(rows):
            "| ref check (rad) | in range | B | OpenSim (s) | musculax (s) | ratio | compile (s) |",
            "|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     for r in rows:
+        if "adaptive" in r:
+            continue
         if "steps" not in r:
             out.append(f"| {r['model']} | {r['mass']} | {r.get('pattern', '')} | | {r.get('note', '')} "
                        "| | | | | | | | | |")
@@ -384,11 +459,61 @@ def report(rows):
                    f"| {_f(r['opensim_s'], '.3f')} | {_f(r['musculax_s'], '.3f')} | **{_ratio(r['ratio_single'])}×** "
                    + (f"| {_f(r['compile_single_s'], '.1f')} (+ {_f(r['compile_chunk_s'], '.0f')} search) |"
                       if r["single"] == "one call" else f"| {_f(r['compile_chunk_s'], '.0f')} (chunked: 1 program) |"))
+    ad = [r for r in rows if "adaptive" in r]
+    if ad:
+        out += ["", "Adaptive stepping (massless rows): musculax's error-controlled Tsit5 "
+                "(`mx.simulate(..., accuracy=A)`, states every 10 ms) at the loosest accuracy A of a quarter-decade "
+                "ladder whose error against OpenSim's 1e-9 run is at most OpenSim's at its default accuracy (1e-3); "
+                "evaluations: derivative evaluations (musculax: `Trajectory.stats.n_evals`; RK4: 4 per step) and "
+                "OpenSim's realizations and steps taken / attempted (its Manager log); ratio = OpenSim wall / musculax "
+                "wall (compile excluded).", "",
+                "| model | excitations | T (s) | OpenSim error (rad) | accuracy A | musculax error (rad) "
+                "| musculax evaluations | steps accepted / rejected | OpenSim realizations | OpenSim steps taken / attempted "
+                "| RK4 evaluations (row above) | OpenSim (s) | musculax (s) | ratio | compile (s) |",
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in ad:
+            out.append(f"| {r['model']} | {r['pattern']} | {r['T']:g} | {r['opensim_error']:.2e} | {r['accuracy']:.3g} "
+                       f"| {r['musculax_error']:.2e}{'' if r['target_met'] else ' (target not met)'} | {r['n_evals']} "
+                       f"| {r['n_accepted']} / {r['n_rejected']} | {_f(r['opensim_realizations'], 'd')} "
+                       f"| {_f(r['opensim_steps'], 'd')} / {_f(r['opensim_attempted'], 'd')} | {r['rk4_evals']} "
+                       f"| {_f(r['opensim_s'], '.3f')} | {_f(r['musculax_s'], '.3f')} | **{_ratio(r['ratio_single'])}×** "
+                       f"| {_f(r['compile_single_s'], '.1f')} |")
     return "\n".join(out)
 
 
 FULL = dict(fw_models=(("leg6dof9musc", ("none", "physiological")), ("arm26", ("none", "physiological"))),
             fw_guard={"arm26:none": 1800, "arm26:physiological": 900}, fw_batch={"leg6dof9musc": 1000, "leg6dof9musc:physiological": 256, "arm26": 4}, fw_T=T_END, fw_repeats=3,
-            fw_osim_repeats=3, fw_osim_sample=8, fw_ladder=LADDER)
+            fw_osim_repeats=3, fw_osim_sample=8, fw_ladder=LADDER, fw_accuracies=ACCURACIES)
 SMOKE = dict(fw_models=(("Tug_of_War_Millard", ("none",)),), fw_guard={}, fw_batch={"Tug_of_War_Millard": 2},
-             fw_T=0.02, fw_repeats=1, fw_osim_repeats=1, fw_osim_sample=1, fw_ladder=(CHUNK,))
+             fw_T=0.02, fw_repeats=1, fw_osim_repeats=1, fw_osim_sample=1, fw_ladder=(CHUNK,),
+             fw_accuracies=(1e-3, 1e-6))
+
+
+def main(argv=None):
+    """Some cases of the forward part on their own (``python -m benchmarks.bench_forward --case
+    leg6dof9musc:none``): the rows, as ``report`` prints them, to stdout (and ``--json``); the
+    document is not rewritten (``python -m benchmarks --only forward --write …`` does that)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.bench_forward", description=main.__doc__.splitlines()[0])
+    ap.add_argument("--case", action="append", required=True, metavar="MODEL:MASS",
+                    help=f"e.g. leg6dof9musc:none (models {', '.join(CASES)}; mass none or physiological)")
+    ap.add_argument("--no-batch", action="store_true", help="skip the simulate_batch rows")
+    ap.add_argument("--smoke", action="store_true", help="the suite's toy sizes")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    cfg = dict(SMOKE if a.smoke else FULL)
+    if a.no_batch:
+        cfg["fw_batch"] = {}
+    rows = []
+    for c in a.case:
+        name, _, mass = c.partition(":")
+        rows += run_case(cfg, name, mass or "none")
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1, default=str))
+    print(report(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
