@@ -23,7 +23,8 @@ Per model (leg6dof9musc, arm26) and excitation pattern:
   massless model; the OpenSim time in the ratio is the massless model's.
 * **Adaptive** (massless rows): musculax's error-controlled Tsit5 (``mx.simulate(..., accuracy=A)``,
   states saved every 10 ms) at the loosest ``A`` of a quarter-decade ladder (``fw_accuracies``,
-  loose to tight; ``A`` is traced, so one compiled program) whose error against OpenSim's 1e-9 run
+  loose to tight; ``A`` is traced, so one compiled program; a solve that fails, e.g. a fibre state
+  leaving its domain at a loose ``A``, counts as not met after ``MAX_STEPS`` attempted steps) whose error against OpenSim's 1e-9 run
   is at most ``e_osim``; timed as one call (``outputs=False``). Work: musculax's derivative
   evaluations and accepted/rejected steps (``Trajectory.stats``) against OpenSim's "number of
   realizations" and steps taken/attempted, read from the Manager's log of one more (untimed)
@@ -65,8 +66,10 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 SECTION = "## Muscle-driven forward simulation vs OpenSim's Manager (issue 11)"
 T_END, DT_OUT, CHUNK = 1.0, 0.01, 10
-#: adaptive accuracies, loose to tight (quarter decades from 1e-1 to 1e-9)
-ACCURACIES = tuple(float(f"{10 ** (-k / 4):.3g}") for k in range(4, 37))
+#: adaptive accuracies, loose to tight (quarter decades from 1e-2 to 1e-9), and the attempted-step
+#: bound of each adaptive solve
+ACCURACIES = tuple(float(f"{10 ** (-k / 4):.3g}") for k in range(8, 37))
+MAX_STEPS = 20_000
 LADDER = (100, 200, 300, 400, 500, 600, 800, 1000, 1200, 1500, 2000, 2500, 3000, 4000, 5000, 6000, 8000, 10000)
 
 LEG_LEVELS = {"bifemlh_r": 0.1, "bifemsh_r": 0.1, "glut_max2_r": 0.05, "psoas_r": 0.05, "rect_fem_r": 0.01,
@@ -350,25 +353,32 @@ def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row):
     import jax
 
     import musculax as mx
+    from musculax.errors import IntegrationError
     from musculax.integrators.controls import prepare_controls
 
     T = cfg["fw_T"]
     n_out = int(round(T / DT_OUT))
     ctl = prepare_controls(model, controls, n_out, model.body_mass.dtype)
 
-    def run(acc):
-        return mx.simulate(model, s0, dt=DT_OUT, n_steps=n_out, controls=ctl, accuracy=acc, outputs=False)
+    def run(acc):   # a loose accuracy can fail (a fibre state leaving its domain): bounded work, then an error
+        return mx.simulate(model, s0, dt=DT_OUT, n_steps=n_out, controls=ctl, accuracy=acc, outputs=False,
+                           max_steps=MAX_STEPS)
 
     t0 = time.perf_counter()
     jax.block_until_ready(run(1e-3).q)
     first = time.perf_counter() - t0
     tested, acc, tr = {}, None, None
     for a in cfg["fw_accuracies"]:   # loose to tight: the first that meets OpenSim's error
-        tr = run(a)
+        acc = a
+        try:
+            tr = run(a)
+        except IntegrationError as err:
+            tested[f"{a:.3g}"] = float("inf")
+            print("forward adaptive", a, err, flush=True)
+            continue
         with np.errstate(invalid="ignore"):
             e = float(np.abs(np.asarray(tr.q) - q_ref).max())
         tested[f"{a:.3g}"] = e if np.isfinite(e) else float("inf")
-        acc = a
         if e <= e_osim:
             break
     reached = tested[f"{acc:.3g}"] <= e_osim
