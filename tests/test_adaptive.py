@@ -52,7 +52,7 @@ def start(q=TH0, qd=0.0):
 
 def test_pendulum_error_follows_accuracy(pendulum):
     """Max |θ − θ_exact| over the 41 save times falls with the requested accuracy and stays within
-    5× of it (measured 0.9–2.3×: a global error, so not bounded by the per-step tolerance, but the
+    2× of it (measured 0.3–0.7×: a global error, so not bounded by the per-step tolerance, but the
     controller keeps it proportional); the trajectory keeps the fixed-step shape and times."""
     t = DT * np.arange(N + 1)
     errs = []
@@ -62,12 +62,12 @@ def test_pendulum_error_follows_accuracy(pendulum):
         np.testing.assert_allclose(np.asarray(tr.t), t, rtol=0, atol=1e-15)
         assert float(tr.q[0, 0]) == TH0
         err = float(np.abs(np.asarray(tr.q[:, 0]) - exact(t)).max())
-        assert err < 5 * acc, (acc, err)
+        assert err < 2 * acc, (acc, err)
         st = tr.stats
         assert int(st.n_accepted) >= 1 and float(st.t_reached) == pytest.approx(DT * N, abs=1e-12)
         errs.append((err, int(st.n_evals)))
     for (e0, n0), (e1, n1) in zip(errs, errs[1:]):
-        assert e1 < e0 / 30 and n1 > n0   # 100× tighter accuracy: measured 120–160× smaller error, more work
+        assert e1 < e0 / 30 and n1 > n0   # 100× tighter accuracy: measured 44–123× smaller error, more work
 
 
 def test_counted_evaluations_and_jumps(pendulum, monkeypatch):

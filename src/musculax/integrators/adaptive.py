@@ -9,8 +9,13 @@ every consumer works unchanged.
 Pairs (``integrator=``): ``"tsit5"`` (Tsitouras 5(4), the default), ``"dopri5"``
 (Dormand–Prince 5(4)), ``"bosh3"`` (Bogacki–Shampine 3(2), cheaper steps at loose accuracy).
 All three are first-same-as-last: 6, 6 and 3 new derivative evaluations per attempted step.
-The controller is diffrax's integral (I) controller (``PIDController`` with its default
-coefficients, pcoeff 0, icoeff 1): h ← h · clip(0.9 ε^(−1/order), 0.2, 10).
+The controller is diffrax's ``PIDController`` as a PI controller (pcoeff 0.4, icoeff 0.3, the
+coefficients diffrax's documentation suggests; h ← h · clip(0.9 ε_n^(−(0.3+0.4)/k) ε_{n−1}^(0.4/k),
+0.2, 10), k = order + 1). Muscle-driven models are mildly stiff (elastic tendons, fibre damping):
+at OpenSim-like accuracies the step is bounded by stability rather than by accuracy, where an
+integral-only controller oscillates about the bound; on leg6dof9musc (1 s, accuracy 3e-4) the PI
+controller rejected 19 of 276 steps against 111 of 372 for the I controller, with 25 % fewer
+evaluations and an error that falls with the accuracy (the I controller's did not).
 
 **What ``accuracy`` means.** A step is accepted when the error norm ε < 1, where the local
 error estimate e of each state variable y is scaled by ``accuracy · (1 + max(|y_start|,
@@ -65,6 +70,8 @@ from ..errors import IntegrationError
 #: imported on first use, so ``import musculax`` does not pay for it
 PAIRS = {"tsit5": ("Tsit5", 6), "dopri5": ("Dopri5", 6), "bosh3": ("Bosh3", 3)}
 ADAPTIVE = tuple(PAIRS)
+#: PI step-size controller coefficients (module docstring)
+PCOEFF, ICOEFF = 0.4, 0.3
 #: attempted steps per solve when the caller gives no ``max_steps``
 DEFAULT_MAX_STEPS = 100_000
 
@@ -135,7 +142,7 @@ def rollout_adaptive(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_f
         tau, u = inputs(t, y, step_index(t) if (held_tau or held_ctl) else 0)
         return _derivative(model, y, tau, t, u)[0]
 
-    pid = dict(rtol=accuracy, atol=accuracy, norm=_group_norm)
+    pid = dict(rtol=accuracy, atol=accuracy, norm=_group_norm, pcoeff=PCOEFF, icoeff=ICOEFF)
     n_jumps = 0
     if held_tau or held_ctl:
         pid["jump_ts"] = ts[1:-1] if n_steps > 1 else None
