@@ -82,13 +82,15 @@ def test_counted_evaluations_and_jumps(pendulum, monkeypatch):
         return plain(model, state, tau, t, controls)
 
     monkeypatch.setattr(integrators, "_derivative", counted)
-    n = 17   # a step count no other test uses: this program is traced afresh, with the counter
-    tau = 0.3 * np.cos(np.arange(n))[:, None]
-    tr = mx.simulate(pendulum, start(), tau, dt=DT, n_steps=n, accuracy=1e-7, outputs=False)
+    # this program (held torque, N intervals) is traced here first, with the counter; the one-by-one
+    # runs of test_batch_equals_one_by_one_and_held_inputs reuse it (the callback then counts nothing
+    # anyone reads), which saves a compile
+    tau = 0.3 * np.cos(np.arange(N))[:, None]
+    tr = mx.simulate(pendulum, start(), tau, dt=DT, n_steps=N, accuracy=1e-7)
     jax.block_until_ready(tr.q)
     st = tr.stats
-    assert int(st.n_evals) == count[0] == 1 + 6 * (int(st.n_accepted) + int(st.n_rejected)) + (n - 1)
-    assert int(st.n_accepted) >= n   # a held input jumps at every save time: no step straddles one
+    assert int(st.n_evals) == count[0] == 1 + 6 * (int(st.n_accepted) + int(st.n_rejected)) + (N - 1)
+    assert int(st.n_accepted) >= N   # a held input jumps at every save time: no step straddles one
 
 
 def test_gradient_matches_central_differences(pendulum):
@@ -129,26 +131,40 @@ def test_bad_input_is_refused(pendulum):
 
 
 def test_exhausted_steps_name_the_time(pendulum):
-    """Too few steps for the accuracy: an IntegrationError naming the time reached, on the host and
-    from inside a caller's jit; never a trajectory of unreached (inf/NaN) states."""
-    with pytest.raises(IntegrationError, match=r"stopped at t = 0\.\d+ s before t_final = 2 s: max_steps = 8") as e:
-        mx.simulate(pendulum, start(), dt=DT, n_steps=N, accuracy=1e-10, max_steps=8)
-    t_hit = float(str(e.value).split("t = ")[1].split(" s")[0])
-    assert 0 < t_hit < DT * N
-    # inside a caller's jit, here from a non-finite torque after 0.5 s (every step rejected until
-    # max_steps): the compiled program raises the same error, naming the time
+    """A non-finite torque after 0.5 s: every step is rejected until ``max_steps``, then an
+    IntegrationError names the time reached, on the host and from inside a caller's jit; never a
+    trajectory of unreached (inf/NaN) states."""
     bad = lambda t, q, qd: jnp.where(t > 0.5, jnp.nan, 0.0) * jnp.ones(1)  # noqa: E731
+    with pytest.raises(IntegrationError, match=r"stopped at t = 0\.5\d* s before t_final = 2 s: max_steps = 200") as e:
+        mx.simulate(pendulum, start(), bad, dt=DT, n_steps=N, accuracy=1e-6, max_steps=200)
+    assert 0.5 <= float(str(e.value).split("t = ")[1].split(" s")[0]) < 0.6
     f = jax.jit(lambda q: mx.simulate(pendulum, mx.State(q, jnp.zeros(1)), bad, dt=DT, n_steps=N, accuracy=1e-6,
                                       max_steps=200).q[-1])
     with pytest.raises(Exception, match=r"stopped at t = 0\.5\d* s before t_final = 2 s"):
         jax.block_until_ready(f(jnp.array([TH0])))
 
 
+def held_reference(q0, qd0, tau):
+    """The pendulum under a torque held per save interval, by SciPy's DOP853 restarted at every save
+    time (rtol = atol = 1e-13): states (N+1, 2)."""
+    from scipy.integrate import solve_ivp
+
+    ip, mgd = I_COM + D ** 2, G * D
+    y, out = np.array([q0, qd0], float), []
+    out.append(y)
+    for k in range(N):
+        sol = solve_ivp(lambda t, y: [y[1], (tau[k] - mgd * np.sin(y[0])) / ip], (k * DT, (k + 1) * DT), y,
+                        method="DOP853", rtol=1e-13, atol=1e-13)
+        y = sol.y[:, -1]
+        out.append(y)
+    return np.array(out)
+
+
 def test_batch_equals_one_by_one_and_held_inputs(pendulum):
     """``simulate_batch`` with per-trajectory initial states and torques held per save interval
     (n_steps, nq): each trajectory takes its own steps, and states and stats equal one-by-one
-    ``simulate`` runs. The held torque is honoured: against RK4 at 1/200 of the interval on the same
-    input (error ~1e-13) the adaptive run at accuracy 1e-9 is within 1e-8 (without ``jump_ts`` steps
+    ``simulate`` runs. The held torque is honoured: against SciPy's DOP853 restarted at every jump
+    (tolerance 1e-13) the adaptive run at accuracy 1e-9 is within 1e-8 (without ``jump_ts`` steps
     would straddle the jumps and lose the pair's order)."""
     rng = np.random.default_rng(3)
     B = 3
@@ -161,11 +177,10 @@ def test_batch_equals_one_by_one_and_held_inputs(pendulum):
         np.testing.assert_allclose(np.asarray(tb.q[b]), np.asarray(one.q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(np.asarray(tb.qd[b]), np.asarray(one.qd), rtol=0, atol=1e-12)
         assert int(tb.stats.n_evals[b]) == int(one.stats.n_evals)
+        ref = held_reference(q0[b, 0], qd0[b, 0], tau[b, :, 0])
+        assert float(np.abs(np.asarray(tb.q[b, :, 0]) - ref[:, 0]).max()) < 1e-8
+        assert float(np.abs(np.asarray(tb.qd[b, :, 0]) - ref[:, 1]).max()) < 1e-7
     assert len({int(n) for n in tb.stats.n_accepted}) > 1   # the trajectories did step differently
-    ref = mx.simulate(pendulum, mx.State(q0[0], qd0[0]), np.repeat(tau[0], 200, 0), dt=DT / 200, n_steps=200 * N,
-                      outputs=False)
-    assert float(np.abs(np.asarray(tb.q[0]) - np.asarray(ref.q)[::200]).max()) < 1e-8
-    assert float(np.abs(np.asarray(tb.qd[0]) - np.asarray(ref.qd)[::200]).max()) < 1e-7
 
 
 @pytest.fixture(scope="module")
