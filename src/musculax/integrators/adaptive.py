@@ -79,9 +79,9 @@ DEFAULT_MAX_STEPS = 100_000
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class SolverStats:
-    """Work of an adaptive solve (integer arrays, shape (…) of the batch dimensions): ``n_evals``
-    derivative evaluations (module docstring), ``n_accepted`` and ``n_rejected`` steps;
-    ``t_reached`` (s) the time the solve got to (the final time unless it failed)."""
+    """Work of an adaptive solve, arrays of the batch shape (…): ``n_evals`` derivative evaluations
+    (module docstring), ``n_accepted`` and ``n_rejected`` steps (integers); ``t_reached`` (s, float)
+    the time the solve got to (the final time unless it failed)."""
 
     n_evals: jax.Array
     n_accepted: jax.Array
