@@ -98,7 +98,8 @@ def test_gradient_matches_central_differences(pendulum):
     checkpointed loop, against central differences (h = 1e-6) to 1e-6 relative. The controller's
     step sizes carry no gradient (diffrax stops it), so autodiff differentiates the scheme on the
     step sequence taken, while a difference quotient also sees the steps move with the inputs; the
-    two differ by about the accuracy-controlled error (~1e-10 here; measured 2e-10 relative), and
+    two differ by about the accuracy-controlled error (~1e-10 here; measured 2e-10 relative with an
+    integral-only controller), and
     a flipped accept/reject decision would move the quotient by ~accuracy / h = 1e-4: 1e-6 is
     between the two and catches a wrong derivative."""
     def loss(x):
@@ -205,7 +206,7 @@ def test_muscles_match_opensim_manager(tug):
     run agrees with OpenSim's Manager (accuracy 1e-9) at every 10 ms output to 1e-8 in q (m) and fibre
     length (m). Activation: 1e-8 under constant excitations; under the sine, 3e-7: first-order
     activation switches its time constant where excitation crosses activation (a kink in ȧ), so
-    local errors there converge at low order (measured 1.2e-7; OpenSim's own run is 2.7e-8 from
+    local errors there converge at low order (measured 6e-8; OpenSim's own run is 2.7e-8 from
     RK4 at 0.1 ms there)."""
     model, runs = tug
     for kind, (sto, (q, qd, a, fl)) in runs.items():
