@@ -5,7 +5,7 @@ controls: a piecewise-linear table given to musculax as a controls ``.sto`` file
 as a ``PrescribedController`` of ``PiecewiseLinearFunction`` s with the same knots, so both
 integrate exactly the same input. Two excitation patterns per model: constant (different per
 muscle) and time-varying (a 3 Hz sine per muscle sampled every 10 ms). OpenSim integrates at
-accuracy 1e-9; musculax with RK4 at a fixed step DT = 1e-4 s, over 0.5 s (leg6dof9musc 0.3 s,
+accuracy 1e-9; musculax with RK4 at a fixed step DT = 1e-4 s (arm26: adaptive, below), over 0.5 s (leg6dof9musc 0.3 s,
 see CASES).
 
 Tolerances: coordinates 1e-5 (rad or m) RMS as the issue asks; activations and fibre lengths
@@ -14,29 +14,20 @@ Tug_of_War_Millard q 3e-11 / 1.2e-10 m, activation 6e-11 / 4e-9, fibre 3e-11 / 1
 leg6dof9musc q 1.7e-8 / 3.3e-8 rad, activation 4e-12 / 6e-9, fibre 8e-10 / 1.6e-9 m RMS. The equilibrium
 (musculax's ``initial_state`` vs OpenSim's ``equilibrateMuscles``) is checked to 1e-6 relative.
 
-arm26 (Thelen, wrapped paths) is not checked here, for two reasons measured 2026-12-15 (issue 11;
-excitations 0.05 … 0.3 from q = (0, 0.7) rad, which keep the elbow inside 0 … 2.27 rad over 0.5 s):
+arm26 (Thelen, wrapped paths; excitations 0.05 … 0.3 from q = (0, 0.7) rad, which keep the elbow
+inside 0 … 2.27 rad over 0.5 s) is checked with adaptive stepping (``accuracy=1e-8``, Tsit5), for
+two reasons measured 2026-12-15:
 
-* OpenSim's Manager does not integrate the derivative of its own path length. At the same state
-  (OpenSim's, equilibrated) musculax's lengths, tendon forces and mass matrix agree with OpenSim's
-  (2e-9 m, 1.4e-6 relative, 1e-16), yet q̈ differs by (0.087, -0.160) rad/s², which
-  M⁻¹ (r_OpenSim − r)ᵀ T predicts to 4e-4 of itself (r: moment arms, T: tendon forces). OpenSim
-  applies each tension along its path segments with the wrap tangent points held on the surface;
-  that is its ``computeMomentArm`` and its lengthening speed, and for BIClong over the ellipsoid
-  BIClonghh it is 1.5–2.6e-4 m off −∂L/∂q of OpenSim's own length at the shoulder (BRA, TRIlat,
-  TRImed on their cylinders up to 5e-5 m; tests/test_wrapping_muscles.py). musculax uses −∂L/∂q
-  (its L̇ equals the central difference of OpenSim's length to 1e-8 m/s). So the runs part by
-  ~1e-4 rad RMS within 0.05 s at dt = 1e-4 (8.8e-5 constant, 1.2e-4 sine) and, over 0.5 s at
-  dt = 2.5e-4, by 1.4e-3 / 4.8e-3 rad RMS (constant / sine; 9e-3 rad at the end of the sine): the
-  1e-5 target is out of reach by construction, not by integration.
-* Time: one jitted RK4 ``simulate`` traces in 27 s and compiles in 99 s (XLA; 4 MB of StableHLO,
-  88 % of its operations from the wrapping library: ellipsoid 36 %, cylinder geometry 33 %, path
-  assembly 11 %, iteration loops 8 %); it runs at ~22 ms per step (0.5 s at dt 1e-4: ~110 s per
-  case); ``initial_state``'s own path compile adds 105 s. A larger step does not help: Thelen's
-  elastic-tendon fibres diverge (NaN) at dt = 1e-3, and between dt = 5e-4 and 2.5e-4 musculax's
-  own runs still differ by 3.7e-4 / 1.5e-3 rad RMS (fibres 1.2e-3 / 1.9e-3 m), so dt ≈ 1e-4 it is:
-  two cases ≈ 2 + 2 × 2 min. XLA backend optimisation level 0 compiles no faster (101 s) and
-  runs 2.5× slower.
+* Its wrapped muscles pull as OpenSim's do (``wrap_forces="opensim"``, load_osim's default:
+  tension along the straight pieces, tangent points fixed on the wrap body;
+  tests/test_wrap_forces.py). With ``"virtual_work"`` (τ = −(∂L/∂q)ᵀ T) the runs part by 1.4e-3 /
+  4.8e-3 rad RMS over 0.5 s: OpenSim's moment arms are not the derivative of its own length (up to
+  2.6e-4 m on BIClong's ellipsoid).
+* OpenSim's TRIlong moment arm jumps by 7.8 mm at elbow ≈ 1.29 rad (its three-wrap path switches;
+  musculax reproduces the jump), which the constant case crosses at t ≈ 0.23 s. A fixed step
+  crosses it with a first-order error: RK4 at dt = 1e-4 / 5e-5 / 2.5e-5 s gives 5.4e-4 / 1.1e-5 /
+  ~5e-6 rad RMS (20 000 steps at ~5 ms). The error-controlled step resolves it: accuracy 1e-8 takes
+  3295 evaluations, q 3.6e-8 rad RMS (sine: 3925, 9e-7 rad).
 """
 
 from __future__ import annotations
@@ -58,7 +49,10 @@ DT, DT_OUT = 1e-4, 0.01
 #: (checked: L, moment arms and the skeleton's q̈ agree there, L̇ of those two muscles differs by up
 #: to 0.09 m/s), so the fibre states part; musculax keeps L̇ = J_Lq q̇. The case runs with low
 #: excitations for 0.3 s, inside every range.
-CASES = {"Tug_of_War_Millard": (0.5, 0.2, 0.8), "leg6dof9musc": (0.3, 0.01, 0.1)}
+CASES = {"Tug_of_War_Millard": (0.5, 0.2, 0.8), "leg6dof9musc": (0.3, 0.01, 0.1), "arm26": (0.5, 0.05, 0.3)}
+#: arm26 starts with the elbow at 0.7 rad and runs with adaptive steps (module docstring)
+DEFAULTS = {"arm26": {"r_elbow_flex": 0.7}}
+ACCURACY = {"arm26": 1e-8}
 
 
 def knots(T):
@@ -122,7 +116,7 @@ def rms(x):
     return float(np.sqrt(np.mean(np.asarray(x) ** 2, 0)).max())
 
 
-MODEL_NAMES = ["Tug_of_War_Millard", "leg6dof9musc"]
+MODEL_NAMES = ["Tug_of_War_Millard", "leg6dof9musc", "arm26"]
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -132,7 +126,7 @@ def test_forward_matches_opensim_manager(name, tmp_path):
     T, lo, hi = CASES[name]
     n_steps, stride = int(round(T / DT)), int(round(DT_OUT / DT))
     for kind, values in patterns(model.n_actuators, lo, hi, T).items():
-        names, labels, Y = opensim_run(path, values, T)
+        names, labels, Y = opensim_run(path, values, T, DEFAULTS.get(name))
         assert tuple(names) == model.actuator_names
         q, qd, a, fl = columns(model, labels, Y)
         assert np.all((q >= np.asarray(model.q_lower)) & (q <= np.asarray(model.q_upper))), "left a range"
@@ -142,10 +136,16 @@ def test_forward_matches_opensim_manager(name, tmp_path):
         ctl = tmp_path / f"{kind}.sto"
         write_storage(ctl, Storage(["controls", "version=1", "inDegrees=no"], ["time", *model.actuator_names],
                                    np.column_stack([knots(T), values])))
-        tr = mx.simulate(model, mx.State(q[0], qd[0], a[0], fl[0]), dt=DT, n_steps=n_steps, controls=str(ctl))
+        s0 = mx.State(q[0], qd[0], a[0], fl[0])
+        if name in ACCURACY:   # states every DT_OUT, error-controlled steps in between
+            tr = mx.simulate(model, s0, dt=DT_OUT, n_steps=len(q) - 1, controls=str(ctl), accuracy=ACCURACY[name])
+            how, stride = f"Tsit5 accuracy {ACCURACY[name]} ({int(tr.stats.n_evals)} evaluations)", 1
+        else:
+            tr = mx.simulate(model, s0, dt=DT, n_steps=n_steps, controls=str(ctl))
+            how = f"RK4 dt={DT}"
         eq, ea, ef = (rms(np.asarray(x)[::stride] - y) for x, y in ((tr.q, q), (tr.activation, a), (tr.fiber, fl)))
         moved = float(np.abs(q[-1] - q[0]).max())
-        print(f"\n{name} {kind}: RK4 dt={DT} over {T} s; coordinate RMS {eq:.2e} (moved {moved:.3g}), "
+        print(f"\n{name} {kind}: {how} over {T} s; coordinate RMS {eq:.2e} (moved {moved:.3g}), "
               f"activation RMS {ea:.2e}, fibre length RMS {ef:.2e} m")
         assert moved > 1e-3  # the muscles do move the model
         assert eq < 1e-5 and ea < 1e-5 and ef < 1e-5, (kind, eq, ea, ef)

@@ -238,6 +238,9 @@ def main(argv=None) -> int:
                          "dopri5 or bosh3")
     sm.add_argument("--dt", type=float, default=1e-4,
                     help="time step, s (default 1e-4); with --accuracy the output interval of the states")
+    sm.add_argument("--wrap-forces", choices=["opensim", "virtual_work"], default="opensim",
+                    help="how wrapped muscles pull: as OpenSim does (default: along the straight pieces, tangent "
+                         "points fixed on the wrap body) or by virtual work (-dL/dq, the length's exact derivative)")
     sm.add_argument("--accuracy", type=float, default=None, metavar="A",
                     help="adaptive, error-controlled steps to tolerance A (OpenSim's Manager default: 1e-3); "
                          "picks tsit5 unless --integrator names another adaptive one")
@@ -294,7 +297,7 @@ def main(argv=None) -> int:
         try:
             run_simulate(args.model, args.out, args.t_final, args.controls, args.excitation, args.muscle_mass,
                          args.integrator, args.dt, quiet=args.quiet, initial_states=args.initial_states,
-                         accuracy=args.accuracy)
+                         accuracy=args.accuracy, wrap_forces=args.wrap_forces)
         except (ModelError, MotionError, IntegrationError) as e:
             print(f"musculax simulate: error: {e}", file=sys.stderr)
             return 2

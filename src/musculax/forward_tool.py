@@ -91,7 +91,8 @@ def _chunks(n, most=20):
 
 
 def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), mass_kwargs=None,
-                 integrator=None, dt=DEFAULT_DT, progress=None, quiet=False, initial_states=None, accuracy=None):
+                 integrator=None, dt=DEFAULT_DT, progress=None, quiet=False, initial_states=None, accuracy=None,
+                 wrap_forces="opensim"):
     """Simulate ``t_final`` s and write the states and tendon forces (see the module docstring).
 
     ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
@@ -99,7 +100,8 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
     ``integrator``: ``None`` (RK4, or Tsit5 with ``accuracy``), a fixed-step or an adaptive one
     (:func:`musculax.simulate`); ``accuracy``: adaptive stepping to that tolerance, ``dt`` the
-    output interval. Returns ``(states path, tendon-force path)``.
+    output interval. ``wrap_forces``: how wrapped muscles pull (:func:`musculax.load_osim`; "opensim", the
+    default, as OpenSim does). Returns ``(states path, tendon-force path)``.
     """
     import jax
     import jax.numpy as jnp
@@ -119,7 +121,7 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
                          f"{integrator} takes fixed steps of --dt")
     if integrator in ADAPTIVE and accuracy is None:
         accuracy = 1e-3   # OpenSim's Manager default
-    model = load_osim(model_path, warn=not quiet, **(mass_kwargs or {}))
+    model = load_osim(model_path, warn=not quiet, wrap_forces=wrap_forces, **(mass_kwargs or {}))
     doc = parse_osim(model_path, strict=False)
     joints_of = {c.name if hasattr(c, "name") else c: j.name for j in doc.joints for c in j.coordinates}
     u = os.fspath(controls) if controls is not None else jnp.asarray(_excitations(model, excitations))
