@@ -234,16 +234,14 @@ def main(argv=None) -> int:
                     help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
                          "of each segment's mass into its muscles")
     sm.add_argument("--integrator", choices=["rk4", "semi_implicit_euler", "tsit5", "dopri5", "bosh3"], default=None,
-                    help="fixed-step rk4 (default) or semi_implicit_euler; adaptive tsit5 (default with --accuracy), "
-                         "dopri5 or bosh3")
+                    help="adaptive tsit5 (default), dopri5 or bosh3; fixed-step rk4 or semi_implicit_euler")
     sm.add_argument("--dt", type=float, default=1e-4,
-                    help="time step, s (default 1e-4); with --accuracy the output interval of the states")
+                    help="output interval of the states, s (default 1e-4); the step of a fixed-step integrator")
     sm.add_argument("--wrap-forces", choices=["opensim", "virtual_work"], default="opensim",
                     help="how wrapped muscles pull: as OpenSim does (default: along the straight pieces, tangent "
                          "points fixed on the wrap body) or by virtual work (-dL/dq, the length's exact derivative)")
     sm.add_argument("--accuracy", type=float, default=None, metavar="A",
-                    help="adaptive, error-controlled steps to tolerance A (OpenSim's Manager default: 1e-3); "
-                         "picks tsit5 unless --integrator names another adaptive one")
+                    help="tolerance of the adaptive steps (default 1e-7; OpenSim's Manager's default is 1e-3)")
     sm.add_argument("-q", "--quiet", action="store_true", help="no progress bar or messages")
     a = sub.add_parser("animate", help="render a result as a video (.mp4, .gif) or a still (.png), headless")
     a.add_argument("result", help="storage file (.sto/.mot) with a column per coordinate (deg or rad per its header)")

@@ -8,11 +8,13 @@ and ``…/speed``, ``/forceset/<muscle>/activation``, ``/forceset/<muscle>/fiber
 ``…/normalized_tendon_force`` for DeGroote's elastic tendon), and the tendon forces (N, one
 column per muscle) beside it (``<out>_tendon_forces.sto``).
 
-Defaults: RK4 at 1e-4 s, which agrees with OpenSim's Manager at accuracy 1e-9 to ~1e-8 rad RMS
-on Tug_of_War_Millard and leg6dof9musc (tests/test_forward_opensim.py). With ``accuracy`` the
-integrator is adaptive (Tsit5 unless an adaptive ``integrator`` is named;
-:mod:`musculax.integrators.adaptive`, OpenSim's Manager is error-controlled too) and ``dt`` is the
-output interval: states are written every ``dt`` seconds, the steps in between are the solver's.
+Defaults: adaptive, error-controlled steps (Tsit5, :mod:`musculax.integrators.adaptive`; OpenSim's
+Manager is error-controlled too) at accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt``
+(:data:`DEFAULT_DT`) seconds. A fixed step is not a safe default: OpenSim's own paths have jumps
+(arm26's TRIlong moment arm jumps by 7.8 mm where its three-wrap path switches), which a fixed
+step crosses with a first-order error (RK4 at 1e-4 s: 5.4e-4 rad RMS against the Manager at
+1e-9 over 0.5 s; adaptive at 1e-8: 3.6e-8; tests/test_forward_opensim.py). A fixed-step
+``integrator`` (rk4, semi_implicit_euler) takes steps of ``dt`` instead.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from .io.osim import load_osim, parse_osim
 from .io.storage import Storage, write_storage
 
 DEFAULT_DT = 1e-4
+#: tolerance of the default adaptive run (arm26 against OpenSim's Manager at 1e-9 over 0.5 s: 4e-7 rad RMS)
+DEFAULT_ACCURACY = 1e-7
 
 
 def state_labels(model, joints_of) -> list:
@@ -98,9 +102,9 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
     ``NAME=VALUE`` strings, held constant; ``initial_states``: a states ``.sto`` whose first row
     is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
-    ``integrator``: ``None`` (RK4, or Tsit5 with ``accuracy``), a fixed-step or an adaptive one
-    (:func:`musculax.simulate`); ``accuracy``: adaptive stepping to that tolerance, ``dt`` the
-    output interval. ``wrap_forces``: how wrapped muscles pull (:func:`musculax.load_osim`; "opensim", the
+    ``integrator``: ``None`` (Tsit5), a fixed-step or an adaptive one (:func:`musculax.simulate`);
+    ``accuracy``: the adaptive tolerance (default :data:`DEFAULT_ACCURACY`), ``dt`` then the output
+    interval; a fixed-step integrator steps ``dt``. ``wrap_forces``: how wrapped muscles pull (:func:`musculax.load_osim`; "opensim", the
     default, as OpenSim does). Returns ``(states path, tendon-force path)``.
     """
     import jax
@@ -115,12 +119,12 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     if accuracy is not None and not (math.isfinite(accuracy) and accuracy > 0):
         raise ModelError(f"--accuracy must be a positive number, got {accuracy}")
     if integrator is None:
-        integrator = "rk4" if accuracy is None else ADAPTIVE[0]
+        integrator = ADAPTIVE[0]
     if accuracy is not None and integrator in FIXED:
         raise ModelError(f"--accuracy chooses an adaptive integrator ({', '.join(ADAPTIVE)}); --integrator "
                          f"{integrator} takes fixed steps of --dt")
     if integrator in ADAPTIVE and accuracy is None:
-        accuracy = 1e-3   # OpenSim's Manager default
+        accuracy = DEFAULT_ACCURACY
     model = load_osim(model_path, warn=not quiet, wrap_forces=wrap_forces, **(mass_kwargs or {}))
     doc = parse_osim(model_path, strict=False)
     joints_of = {c.name if hasattr(c, "name") else c: j.name for j in doc.joints for c in j.coordinates}
