@@ -23,8 +23,61 @@ def pytest_configure(config):
     root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
     os.makedirs(root, exist_ok=True)
     os.environ["MUSCULAX_CACHE_DIR"] = root   # the command line's default cache goes there too
+    # and so do the tests' other Python child processes (the benchmark smoke runs its forward part
+    # twice; the 1- and 4-device batch runs share their unsharded programs), through JAX's own variables
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = root
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "2.0"
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+
+# ------------------------------------------------------------------ xdist: which worker runs what, when
+# `--dist loadscope` (pyproject) keeps a module's tests on one worker, so its module fixtures are built
+# once. Its default order (most tests first) leaves the long, few-test modules for last, where one
+# worker runs them while the other idles. Longest first instead (wall seconds on 2 busy cores, only
+# an order: a stale or missing entry costs balance, never correctness); modules whose tests share no
+# fixture or compiled program are split into one unit per test, so they fill the gaps.
+SLOW_FIRST = {
+    "tests/test_wrapping_muscles.py": 400, "tests/test_cli.py": 110, "tests/test_batch.py": 190,
+    "tests/test_benchmarks_smoke.py": 110, "tests/test_viz_arm26.py": 110, "tests/test_muscle_mass_forward.py": 60,
+    "tests/test_rajagopal.py": 50, "tests/test_arm_triceps.py": 60, "tests/test_energy_and_integrators.py": 70,
+    "tests/test_actuation.py": 80, "tests/test_viapoints.py": 80,
+    "tests/test_wrapping_iterations.py::test_reverse_mode_through_passes_and_slide_equals_forward_mode": 93,
+    "tests/test_wrapping_iterations.py::test_cylinder_slide_is_the_previous_loop_and_reverse_equals_forward": 71,
+    "tests/test_wrapping_iterations.py::test_cylinder_path_q_with_traced_quadrant_equals_static": 60,
+    "tests/test_wrapping_iterations.py::test_wrapped_paths_equal_the_previous_implementation": 40,
+    "tests/test_wrapping_iterations.py::test_wrapped_length_gradient_reverse_mode": 30,
+}
+PER_TEST = ("tests/test_wrapping_iterations.py",)
+
+
+def _slow_first_weight(scope):
+    return SLOW_FIRST.get(scope, SLOW_FIRST.get(scope.split("[", 1)[0], 0))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_make_scheduler(config, log):
+    if config.getvalue("dist") != "loadscope":
+        return None
+    from collections import OrderedDict
+
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SlowFirst(LoadScopeScheduling):
+        _sorted = False
+
+        def _split_scope(self, nodeid):
+            module = nodeid.split("::", 1)[0]
+            return nodeid if module in PER_TEST else super()._split_scope(nodeid)
+
+        def _assign_work_unit(self, node):
+            if not self._sorted:  # the first call: the queue is complete (stable sort keeps xdist's order for ties)
+                self.workqueue = OrderedDict(sorted(self.workqueue.items(), key=lambda kv: -_slow_first_weight(kv[0])))
+                self._sorted = True
+            super()._assign_work_unit(node)
+
+    return SlowFirst(config, log)
+
 
 def unwrapped(model):
     """The model with its wrap objects ignored (every path its plain point polyline)."""
