@@ -348,13 +348,15 @@ def test_reverse_mode_through_passes_and_slide_equals_forward_mode():
     Y, m, r, d, s = two_wrap_muscle()
     alpha = G.midpoint_fractions(4)
     W = lambda y: wrapped_geometry(("cylinder", "ellipsoid"), ("+x", "z"), "opensim", y, m, r, d, s, alpha, 16)  # noqa: E731
-    L0 = W(Y)[0]
-    assert L0 > np.sum(np.linalg.norm(np.diff(np.asarray(Y[:3]), axis=0), axis=1)) + 1e-3   # it wraps
+
     def f(y):  # one evaluation (tracing W twice doubled the program to compile)
         L, _, x = W(y)
-        return L + jnp.sum(x * jnp.arange(12.0).reshape(4, 3))
+        return L + jnp.sum(x * jnp.arange(12.0).reshape(4, 3)), L
 
-    rev = np.asarray(jax.jit(jax.grad(f))(Y))
-    fwd = np.asarray(jax.jit(jax.jacfwd(f))(Y))
+    # the length comes out of the reverse-mode program (W(Y) run eagerly cost ~28 s of CPU: its loops compiled one by one)
+    rev, L0 = jax.jit(jax.grad(f, has_aux=True))(Y)
+    assert L0 > np.sum(np.linalg.norm(np.diff(np.asarray(Y[:3]), axis=0), axis=1)) + 1e-3   # it wraps
+    rev = np.asarray(rev)
+    fwd = np.asarray(jax.jit(jax.jacfwd(lambda y: f(y)[0]))(Y))
     assert np.all(np.isfinite(rev))
     assert np.max(np.abs(rev - fwd)) / np.max(np.abs(fwd)) < 1e-12
