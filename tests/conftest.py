@@ -32,27 +32,19 @@ def pytest_configure(config):
 
 
 # ------------------------------------------------------------------ xdist: which worker runs what, when
-# `--dist loadscope` (pyproject) keeps a module's tests on one worker, so its module fixtures are built
-# once. Its default order (most tests first) leaves the long, few-test modules for last, where one
-# worker runs them while the other idles. Longest first instead (wall seconds on 2 busy cores, only
-# an order: a stale or missing entry costs balance, never correctness); modules whose tests share no
-# fixture or compiled program are split into one unit per test, so they fill the gaps.
+# `--dist loadscope` (pyproject) keeps a module's tests on one worker, so that its module fixtures and
+# compiled programs are built once. Its default order (most tests first) runs the long modules with
+# few tests (the demo, the batch and benchmark subprocesses) last, where one of them can keep one
+# worker busy while the other idles. Longest first instead: worker seconds per module from one run
+# of the suite (2 cores, busy machine). Only an order: a stale or missing entry costs balance, never correctness.
 SLOW_FIRST = {
-    "tests/test_wrapping_muscles.py": 400, "tests/test_cli.py": 110, "tests/test_batch.py": 190,
-    "tests/test_benchmarks_smoke.py": 110, "tests/test_viz_arm26.py": 110, "tests/test_muscle_mass_forward.py": 60,
-    "tests/test_rajagopal.py": 50, "tests/test_arm_triceps.py": 60, "tests/test_energy_and_integrators.py": 70,
-    "tests/test_actuation.py": 80, "tests/test_viapoints.py": 80,
-    "tests/test_wrapping_iterations.py::test_reverse_mode_through_passes_and_slide_equals_forward_mode": 93,
-    "tests/test_wrapping_iterations.py::test_cylinder_slide_is_the_previous_loop_and_reverse_equals_forward": 71,
-    "tests/test_wrapping_iterations.py::test_cylinder_path_q_with_traced_quadrant_equals_static": 60,
-    "tests/test_wrapping_iterations.py::test_wrapped_paths_equal_the_previous_implementation": 40,
-    "tests/test_wrapping_iterations.py::test_wrapped_length_gradient_reverse_mode": 30,
+    "test_batch.py": 1395, "test_wrapping_muscles.py": 848, "test_wrapping_iterations.py": 772,
+    "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 345,
+    "test_viapoints.py": 342, "test_muscle_mass_forward.py": 273, "test_muscles_derivatives.py": 273,
+    "test_dynamics.py": 255, "test_benchmarks_smoke.py": 234, "test_kinematics.py": 218,
+    "test_viz_arm26.py": 210, "test_actuation.py": 207, "test_muscles_equilibrium.py": 206, "test_viz.py": 205,
+    "test_fast_path.py": 183, "test_rajagopal.py": 174, "test_arm_triceps.py": 166, "test_packing.py": 156,
 }
-PER_TEST = ("tests/test_wrapping_iterations.py",)
-
-
-def _slow_first_weight(scope):
-    return SLOW_FIRST.get(scope, SLOW_FIRST.get(scope.split("[", 1)[0], 0))
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -63,16 +55,15 @@ def pytest_xdist_make_scheduler(config, log):
 
     from xdist.scheduler import LoadScopeScheduling
 
+    def weight(scope):
+        return SLOW_FIRST.get(scope.split("::", 1)[0].rsplit("/", 1)[-1], 0)
+
     class SlowFirst(LoadScopeScheduling):
         _sorted = False
 
-        def _split_scope(self, nodeid):
-            module = nodeid.split("::", 1)[0]
-            return nodeid if module in PER_TEST else super()._split_scope(nodeid)
-
         def _assign_work_unit(self, node):
-            if not self._sorted:  # the first call: the queue is complete (stable sort keeps xdist's order for ties)
-                self.workqueue = OrderedDict(sorted(self.workqueue.items(), key=lambda kv: -_slow_first_weight(kv[0])))
+            if not self._sorted:  # the first call: the queue is complete (a stable sort keeps xdist's order for ties)
+                self.workqueue = OrderedDict(sorted(self.workqueue.items(), key=lambda kv: -weight(kv[0])))
                 self._sorted = True
             super()._assign_work_unit(node)
 
