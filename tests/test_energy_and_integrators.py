@@ -39,15 +39,20 @@ def test_integrators_converge_to_the_same_motion():
     # straight muscles: path-point crossings make the right-hand side non-smooth (docs/ARCHITECTURE.md)
     arm_model = mx.models.arm(path_points=False)
     s0 = mx.State(jnp.array([0.8, 0.3]), jnp.array([0.5, -0.5]))
+    # every run is compared at t = 0.5 s; runs of one integrator take the same n_steps (the step count
+    # is static, dt is not), so they share one compiled program and the coarser ones just run on past 0.5 s
     ref = mx.simulate(arm_model, s0, None, dt=1e-4, n_steps=5000)
-    coarse = mx.simulate(arm_model, s0, None, dt=1e-3, n_steps=500)
-    half = mx.simulate(arm_model, s0, None, dt=5e-4, n_steps=1000)
-    e1 = mx.simulate(arm_model, s0, None, dt=1e-3, n_steps=500, integrator="semi_implicit_euler")
+    coarse = mx.simulate(arm_model, s0, None, dt=1e-3, n_steps=5000)
+    half = mx.simulate(arm_model, s0, None, dt=5e-4, n_steps=5000)
+    e1 = mx.simulate(arm_model, s0, None, dt=1e-3, n_steps=1000, integrator="semi_implicit_euler")
     e2 = mx.simulate(arm_model, s0, None, dt=5e-4, n_steps=1000, integrator="semi_implicit_euler")
-    err_rk = float(jnp.max(jnp.abs(coarse.q[-1] - ref.q[-1])))
-    err1 = float(jnp.max(jnp.abs(e1.q[-1] - ref.q[-1])))
-    err2 = float(jnp.max(jnp.abs(e2.q[-1] - ref.q[-1])))
-    err_rk2 = float(jnp.max(jnp.abs(half.q[-1] - ref.q[-1])))
+    assert float(ref.t[-1]) == pytest.approx(0.5) and float(coarse.t[500]) == pytest.approx(0.5)
+    assert float(half.t[1000]) == pytest.approx(0.5) and float(e1.t[500]) == pytest.approx(0.5)
+    end = ref.q[-1]
+    err_rk = float(jnp.max(jnp.abs(coarse.q[500] - end)))
+    err1 = float(jnp.max(jnp.abs(e1.q[500] - end)))
+    err2 = float(jnp.max(jnp.abs(e2.q[-1] - end)))
+    err_rk2 = float(jnp.max(jnp.abs(half.q[1000] - end)))
     assert err_rk < 1e-6
     assert 12 < err_rk / err_rk2 < 20  # fourth order: halving dt divides the error by ~16
     assert 1.6 < err1 / err2 < 2.4  # first order
