@@ -78,15 +78,16 @@ def test_gradient_through_simulation_matches_finite_differences():
     # chain's gradients are tested in test_viapoints.py)
     arm_model = mx.models.arm(path_points=False, mass_points=3)
 
-    @jax.jit
     def loss(tau):
         tr = mx.simulate(arm_model, mx.State(jnp.array([0.3, 0.6]), jnp.zeros(2)), tau, dt=4e-3, n_steps=50, integrator="semi_implicit_euler")
         return jnp.sum(tr.q[-1] ** 2)
 
+    # one compiled program: the gradient at tau, and the values at the shifted inputs for the differences
+    value_and_grad = jax.jit(jax.value_and_grad(loss))
     tau = jnp.array([0.5, -0.2])
-    g = jax.grad(loss)(tau)
+    g = value_and_grad(tau)[1]
     h = 1e-5
-    fd = jnp.array([(loss(tau + h * e) - loss(tau - h * e)) / (2 * h) for e in jnp.eye(2)])
+    fd = jnp.array([(value_and_grad(tau + h * e)[0] - value_and_grad(tau - h * e)[0]) / (2 * h) for e in jnp.eye(2)])
     # central differences: truncation O(h²) ~ 1e-10 relative plus rounding ~1e-11/h
     assert rel(g, fd) < 1e-7
 
