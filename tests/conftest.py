@@ -23,8 +23,52 @@ def pytest_configure(config):
     root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
     os.makedirs(root, exist_ok=True)
     os.environ["MUSCULAX_CACHE_DIR"] = root   # the command line's default cache goes there too
+    # and so do the tests' other Python child processes (the benchmark smoke runs its forward part
+    # twice; the 1- and 4-device batch runs share their unsharded programs), through JAX's own variables
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = root
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "2.0"
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+
+# ------------------------------------------------------------------ xdist: which worker runs what, when
+# `--dist loadscope` (pyproject) keeps a module's tests on one worker, so that its module fixtures and
+# compiled programs are built once. Its default order (most tests first) runs the long modules with
+# few tests (the demo, the batch and benchmark subprocesses) last, where one of them can keep one
+# worker busy while the other idles. Longest first instead: worker seconds per module from one run
+# of the suite (2 cores, busy machine). Only an order: a stale or missing entry costs balance, never correctness.
+SLOW_FIRST = {
+    "test_batch.py": 1395, "test_wrapping_muscles.py": 848, "test_wrapping_iterations.py": 772,
+    "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 345,
+    "test_viapoints.py": 342, "test_muscle_mass_forward.py": 273, "test_muscles_derivatives.py": 273,
+    "test_dynamics.py": 255, "test_benchmarks_smoke.py": 234, "test_kinematics.py": 218,
+    "test_viz_arm26.py": 210, "test_actuation.py": 207, "test_muscles_equilibrium.py": 206, "test_viz.py": 205,
+    "test_fast_path.py": 183, "test_rajagopal.py": 174, "test_arm_triceps.py": 166, "test_packing.py": 156,
+}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_make_scheduler(config, log):
+    if config.getvalue("dist") != "loadscope":
+        return None
+    from collections import OrderedDict
+
+    from xdist.scheduler import LoadScopeScheduling
+
+    def weight(scope):
+        return SLOW_FIRST.get(scope.split("::", 1)[0].rsplit("/", 1)[-1], 0)
+
+    class SlowFirst(LoadScopeScheduling):
+        _sorted = False
+
+        def _assign_work_unit(self, node):
+            if not self._sorted:  # the first call: the queue is complete (a stable sort keeps xdist's order for ties)
+                self.workqueue = OrderedDict(sorted(self.workqueue.items(), key=lambda kv: -weight(kv[0])))
+                self._sorted = True
+            super()._assign_work_unit(node)
+
+    return SlowFirst(config, log)
+
 
 def unwrapped(model):
     """The model with its wrap objects ignored (every path its plain point polyline)."""
