@@ -23,10 +23,9 @@ def pytest_configure(config):
     root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
     os.makedirs(root, exist_ok=True)
     os.environ["MUSCULAX_CACHE_DIR"] = root   # the command line's default cache goes there too
-    # and so do the tests' other Python child processes (the benchmark smoke runs its forward part
-    # twice; the 1- and 4-device batch runs share their unsharded programs), through JAX's own variables
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = root
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "2.0"
+    # (not handed to the tests' child processes through JAX_COMPILATION_CACHE_DIR: a full run with
+    # that had one worker abort inside XLA's compile, 2026-12-15, cause not found; the two workers
+    # alone sharing the cache is what earlier runs did without trouble)
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
 
@@ -39,7 +38,9 @@ def pytest_configure(config):
 # of the suite (2 cores, busy machine). Only an order: a stale or missing entry costs balance, never correctness.
 SLOW_FIRST = {
     "test_batch.py": 1395, "test_wrapping_muscles.py": 848, "test_wrapping_iterations.py": 772,
-    "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 345,
+    "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 520,
+    # added later, measured alone on a loaded machine (arm26's Manager case: +170 s)
+    "test_wrap_forces.py": 200, "test_adaptive.py": 110,
     "test_viapoints.py": 342, "test_muscle_mass_forward.py": 273, "test_muscles_derivatives.py": 273,
     "test_dynamics.py": 255, "test_benchmarks_smoke.py": 234, "test_kinematics.py": 218,
     "test_viz_arm26.py": 210, "test_actuation.py": 207, "test_muscles_equilibrium.py": 206, "test_viz.py": 205,
