@@ -117,6 +117,8 @@ def force_line_length(lines: ForceLines, Y, speed: bool = False):
 
 
 def _unit(d, ok):
+    """Unit vectors of ``d`` (…, 3) where ``ok``, else (and for zero-length ``d``) 0 (batched; ``_safe_unit``
+    takes one vector)."""
     n, pos = _safe_len(d)
     return jnp.where((ok & pos)[..., None], d / jnp.where(pos, n, 1.0)[..., None], 0.0)
 
@@ -375,9 +377,9 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     rp = _read_pos(st, stale)[order]
     u_speed = _unit(rp[1:] - rp[:-1], pres[:-1] & pres[1:])
     u = jnp.where(is_arc[:, None], 0.0, u_speed)
-    slot = np.maximum(np.arange(P + 2 * W) - P, 0) // 2
-    local = jnp.stack([(st.pos[n] - frames[slot[n]][0]) @ frames[slot[n]][1] if n >= P else jnp.zeros(3)
-                       for n in range(P + 2 * W)])
+    slot = np.repeat(np.arange(W), 2)              # the slot of each tangent node
+    O, R = jnp.stack([f[0] for f in frames]), jnp.stack([f[1] for f in frames])
+    local = jnp.concatenate([jnp.zeros((P, 3)), jnp.einsum("ni,nij->nj", st.pos[P:] - O[slot], R[slot])])
     return L, seg_orig, x, ForceLines(local, order[:-1], order[1:], u, u_speed)
 
 
