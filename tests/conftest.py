@@ -23,11 +23,23 @@ def pytest_configure(config):
     root = os.path.join(tempfile.gettempdir(), f"musculax-jax-cache-{run}")
     os.makedirs(root, exist_ok=True)
     os.environ["MUSCULAX_CACHE_DIR"] = root   # the command line's default cache goes there too
-    # (not handed to the tests' child processes through JAX_COMPILATION_CACHE_DIR: a full run with
-    # that had one worker abort inside XLA's compile, 2026-12-15, cause not found; the two workers
-    # alone sharing the cache is what earlier runs did without trouble)
+    # (the workers only; the tests' child processes compile for themselves. The workers that died
+    # in XLA's compile were not the cache's doing: a run without it crashed too; see below.)
     jax.config.update("jax_compilation_cache_dir", root)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 2.0)
+
+
+# Each compiled XLA:CPU program holds its kernels' code in its own memory mappings (arm26's lengths
+# and moment arms: ~2,900), and JAX keeps every program it compiled. A worker that runs half the
+# suite without letting go reaches the kernel's limit of 65,530 mappings per process
+# (vm.max_map_count) and dies inside the next large compile (SIGSEGV or SIGABRT in
+# backend_compile_and_load or serialize; seen 2026-12-15 in test_rajagopal and test_adaptive, at
+# ~39,000 mappings in the surviving worker). So the programs go after each module
+# (musculax.release_compiled; tests/test_cache.py checks that it frees the mappings).
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    yield
+    mx.release_compiled()
 
 
 # ------------------------------------------------------------------ xdist: which worker runs what, when
@@ -40,7 +52,7 @@ SLOW_FIRST = {
     "test_batch.py": 1395, "test_wrapping_muscles.py": 848, "test_wrapping_iterations.py": 772,
     "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 520,
     # added later, measured alone on a loaded machine (arm26's Manager case: +170 s)
-    "test_wrap_forces.py": 200, "test_adaptive.py": 110,
+    "test_wrap_forces.py": 200, "test_adaptive.py": 110, "test_cache.py": 45,
     "test_viapoints.py": 342, "test_muscle_mass_forward.py": 273, "test_muscles_derivatives.py": 273,
     "test_dynamics.py": 255, "test_benchmarks_smoke.py": 234, "test_kinematics.py": 218,
     "test_viz_arm26.py": 210, "test_actuation.py": 207, "test_muscles_equilibrium.py": 206, "test_viz.py": 205,

@@ -66,7 +66,7 @@ from .integrators.controls import ControlWarning  # noqa: E402
 from .actuators import CoordinateActuator  # noqa: E402
 from . import batch  # noqa: E402
 from .batch import simulate_batch  # noqa: E402
-from .cache import enable_compilation_cache  # noqa: E402
+from .cache import enable_compilation_cache, release_compiled  # noqa: E402
 from . import models  # noqa: E402
 from . import io  # noqa: E402
 from .io import load_osim  # noqa: E402
@@ -74,7 +74,7 @@ from .io import load_osim  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "ControlWarning", "CoordinateActuator", "Data", "batch", "derivative", "initial_state", "enable_compilation_cache", "forward", "fwd_acceleration", "fwd_actuation",
+    "ControlWarning", "CoordinateActuator", "Data", "batch", "derivative", "initial_state", "enable_compilation_cache", "release_compiled", "forward", "fwd_acceleration", "fwd_actuation",
     "fwd_position", "fwd_velocity", "make_data", "simulate_batch",
     "Body", "ConditionalPathPoint", "Constant", "Coordinate", "Coupler", "CubicSpline", "Frame", "Joint", "Kinematics",
     "Linear", "Model", "ModelBuilder", "ModelError", "MotionError", "MovingPathPoint", "Multiplier", "Muscle",

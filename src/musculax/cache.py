@@ -6,6 +6,10 @@ library leaves it off unless asked: ``musculax.enable_compilation_cache()``. Com
 stored under ``$MUSCULAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/musculax/jax``, else
 ``~/.cache/musculax/jax``; JAX keys every entry on the program, the JAX/XLA versions and the
 device, so a stale entry is never used.
+
+:func:`release_compiled` drops the compiled programs a process holds in memory: a long-running
+process that compiles many different programs (sweeps over models, test suites) otherwise keeps
+all of them, with their memory and their code's memory mappings (see its docstring).
 """
 
 from __future__ import annotations
@@ -35,3 +39,22 @@ def enable_compilation_cache(path=None, min_compile_seconds: float = 0.5) -> Pat
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return d
+
+
+def release_compiled() -> None:
+    """Drop every compiled program this process holds: JAX's in-memory caches and musculax's own
+    (the one-off path checks). Later calls compile again (or load from the persistent cache when
+    it is on).
+
+    Why it matters: each XLA:CPU program keeps its kernels' machine code in memory mappings of
+    its own (arm26's lengths and moment arms: ~2,900), and Linux allows 65,530 per process
+    (``vm.max_map_count``). A process that compiles a few dozen wrapped-path programs without
+    releasing them reaches the limit and crashes inside XLA's next compile (SIGSEGV or SIGABRT).
+    """
+    import gc
+
+    from . import model as _model
+
+    _model._CHECK_CACHE.clear()
+    jax.clear_caches()
+    gc.collect()

@@ -1,0 +1,63 @@
+"""Compiled programs: released from memory on request, stored on disk by the persistent cache (issue 10, item 6)."""
+
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import musculax as mx
+
+
+def _mappings():
+    with open("/proc/self/maps") as f:
+        return sum(1 for _ in f)
+
+
+def test_release_compiled_frees_the_programs_code_mappings():
+    """Each compiled XLA:CPU program holds memory mappings for its kernels' code until JAX lets it go
+    (tests/conftest.py: why the suite releases them after every module). ``release_compiled`` does:
+    the mappings return to where they were before the compile, and the function still works."""
+    arm = mx.models.arm(mass_points=4)
+    s0 = mx.State(jnp.array([0.5, 1.0]), jnp.zeros(2))
+    mx.release_compiled()
+    n0 = _mappings()
+    first = mx.simulate(arm, s0, dt=1e-3, n_steps=20)
+    jax.block_until_ready(first.q)
+    n1 = _mappings()
+    assert n1 - n0 > 100, (n0, n1)        # the program's code is mapped
+    mx.release_compiled()
+    n2 = _mappings()
+    assert n2 - n0 < 0.1 * (n1 - n0), (n0, n1, n2)
+    again = mx.simulate(arm, s0, dt=1e-3, n_steps=20)   # compiled anew, same numbers
+    np.testing.assert_array_equal(np.asarray(again.q), np.asarray(first.q))
+
+
+SCRIPT = textwrap.dedent("""
+    import sys
+    import jax, jax.numpy as jnp
+    import musculax as mx
+    events = []
+    jax.monitoring.register_event_listener(lambda name, **kw: events.append(name))
+    d = mx.enable_compilation_cache(sys.argv[1], min_compile_seconds=0.0)
+    arm = mx.models.arm(mass_points=4)
+    ds = mx.derivative(arm, mx.State(jnp.array([0.5, 1.0]), jnp.array([0.3, -0.2])))
+    print(float(ds.qd[0]).hex(), events.count("/jax/compilation_cache/cache_hits"))
+""")
+
+
+def test_persistent_cache_stores_programs_and_a_second_process_gets_the_same_numbers(tmp_path):
+    """``enable_compilation_cache(folder)``: the first process writes its programs there (no cache
+    hits), the second loads them (JAX's cache-hit events, no new entries) and computes the same
+    accelerations bit for bit. In child processes, which leave the suite's workers as they are."""
+    folder = tmp_path / "cache"
+    run = lambda: subprocess.run([sys.executable, "-c", SCRIPT, str(folder)], capture_output=True,  # noqa: E731
+                                 text=True, check=True).stdout.split()
+    q1, hits1 = run()
+    entries = sorted(p.name for p in folder.iterdir())
+    assert hits1 == "0" and any(name.startswith("jit_") for name in entries), (hits1, entries)
+    q2, hits2 = run()
+    assert q2 == q1 and int(hits2) >= 1
+    assert sorted(p.name for p in folder.iterdir()) == entries
