@@ -7,6 +7,7 @@ the frozen copy ``benchmarks/wrap_legacy``).
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 from unittest import mock
 
@@ -263,6 +264,19 @@ def _over_states(fn, ref):
                                                                    ref["dims"], ref["sid"])
 
 
+@contextlib.contextmanager
+def _opensim_newton():
+    """OpenSim's stopped Newton in place of the polished root, inside the path functions. Those are
+    nested jits whose traces JAX keeps, so the caches go on entry (or the polished trace would be
+    reused) and on exit (or the stopped one would be, by later tests)."""
+    jax.clear_caches()
+    try:
+        with mock.patch.object(E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)):
+            yield
+    finally:
+        jax.clear_caches()
+
+
 REF_GROUPS = ["arm26:TRIlat", "arm26:TRIlong", "arm26:BIClong", "Rajagopal2016:glmax1_r",
               "Rajagopal2016:gaslat_r", "Rajagopal2016:addbrev_r"]
 
@@ -288,7 +302,7 @@ def test_wrapped_paths_equal_the_previous_implementation(group):
         assert eL < 1e-12 and np.max(np.abs(seg - ref["seg"])) < 1e-12 and ex < 1e-12
         return
     assert eL < 1e-6 and ex < 1e-6                  # measured ≲ 2e-8 m: polishing OpenSim's stopped roots
-    with mock.patch.object(E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)):
+    with _opensim_newton():
         L_os = np.asarray(_over_states(lambda *a: g(*a)[0], ref))
     assert np.max(np.abs(L_os - ref["L"]) / ref["L"]) < 1e-12
 
@@ -319,7 +333,7 @@ def test_single_wrap_length_equals_the_previous_implementation(group):
     eL, es = np.max(np.abs(L - ref["L"]) / ref["L"]), np.max(np.abs(seg - ref["seg"]))
     if kinds[0] == "ellipsoid":
         assert eL < 1e-6 and es < 1e-6
-        with mock.patch.object(E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)):
+        with _opensim_newton():
             L_os = np.asarray(_over_states(lambda *a: one(*a)[0], ref))
         assert np.max(np.abs(L_os - ref["L"]) / ref["L"]) < 1e-12
         return

@@ -70,12 +70,19 @@ class Trajectory:
     stats: SolverStats | None = None
 
 
-def _derivative(model, state: State, tau, t, controls):
+def _state_derivative(model, state: State, tau, t, controls):
     """``(ṡ, T)``: the state derivative and the tendon forces (``None`` without a muscle state)."""
     d = forward(model, state.q, state.qd, tau, activation=state.activation, fiber=state.fiber, controls=controls)
     if state.activation is None:
         return State(state.qd, d.qdd), None
     return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot), d.tendon_force
+
+
+# The integrators evaluate the derivative at several places of one program (RK4's four stages;
+# diffrax's initial-step choice, first stage and stage loop; the outputs). As a nested jit it is
+# traced and lowered once per program instead of once per place (arm26's wrapped paths: ~5 s each);
+# XLA still compiles every call site.
+_derivative = jax.jit(_state_derivative)
 
 
 def derivative(model, state: State, tau=None, t=0.0, controls=None) -> State:

@@ -8,6 +8,7 @@ positions. It is differentiated by the callers (:mod:`musculax.paths.wrapped`) i
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -271,6 +272,13 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen)
 
 
+# Both path functions are nested jits: a program traces a wrap group's geometry once however many
+# places use it (lengths, their Jacobian, mass points, every integrator stage), and later programs
+# in the process reuse that trace (arm26: ~5 s of tracing per use before).
+_STATIC = ("method", "arc_segments", "lines")
+
+
+@partial(jax.jit, static_argnames=("kinds", "quads") + _STATIC)
 def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, arc_segments=None, quad_ints=None,
                      lines=False):
     """Length, segment lengths and mass points of one wrapped muscle from world points (exact mode).
@@ -383,6 +391,7 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     return L, seg_orig, x, ForceLines(local, order[:-1], order[1:], u, u_speed)
 
 
+@partial(jax.jit, static_argnames=("kind", "quad") + _STATIC)
 def single_wrap_length(kind, quad, method, Y, mask, in_range, dims, sid, arc_segments=None, quad_ints=None,
                        lines=False):
     """:func:`wrapped_geometry`'s length and segment lengths for a muscle with one wrap (W = 1), no mass points.
