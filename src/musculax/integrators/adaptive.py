@@ -143,14 +143,11 @@ def rollout_adaptive(model, s0, tau_arr, ctl, dt, t0, n_steps, integrator, tau_f
         return _derivative(model, y, tau, t, u)[0]
 
     pid = dict(rtol=accuracy, atol=accuracy, norm=_group_norm, pcoeff=PCOEFF, icoeff=ICOEFF)
-    n_jumps = 0
-    if held_tau or held_ctl:
-        pid["jump_ts"] = ts[1:-1] if n_steps > 1 else None
-        n_jumps = n_steps - 1
+    n_jumps = n_steps - 1 if (held_tau or held_ctl) else 0
+    if n_jumps:
+        pid["jump_ts"] = ts[1:-1]
     if ctl.kind == "table":
         pid["step_ts"] = ctl.times
-    if pid.get("jump_ts") is None:
-        pid.pop("jump_ts", None)
     controller = diffrax.PIDController(**pid)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field), solver_cls(), t0=ts[0], t1=ts[-1], dt0=None, y0=s0,
