@@ -135,6 +135,22 @@ def test_plane_point_implicit_derivative_matches_iteration_and_differences():
     assert e_it.max() < 1e-9 and e_fd[smooth].max() < 1e-9
 
 
+def test_lm_step_solve_equals_lapack_and_stays_finite():
+    """The LM tangent iteration's unrolled 4×4 Cholesky solve equals LAPACK's LU solve on damped
+    Gauss–Newton matrices J Jᵀ + αD (relative 1e-12; both backward stable, the systems well conditioned)
+    and gives finite steps for a singular one (where a zero pivot would give NaN)."""
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(500, 4, 4))
+    H = J @ np.swapaxes(J, 1, 2)
+    H = H + 0.01 * np.einsum("nii->ni", H)[:, :, None] * np.eye(4)
+    v = rng.normal(size=(500, 4))
+    x = np.asarray(jax.jit(jax.vmap(E._spd_solve4))(jnp.asarray(H), jnp.asarray(v)))
+    ref = np.linalg.solve(H, v[..., None])[..., 0]
+    assert np.max(np.abs(x - ref) / np.max(np.abs(ref), 1, keepdims=True)) < 1e-12
+    singular = np.diag([1.0, 2.0, 0.0, 3.0])
+    assert np.all(np.isfinite(np.asarray(E._spd_solve4(jnp.asarray(singular), jnp.ones(4)))))
+
+
 # ------------------------------------------------------------ heuristic loops: through the steps taken
 def _slide_rows(n=400, seed=3):
     rng = np.random.default_rng(seed)
@@ -317,6 +333,53 @@ def test_wrapped_length_gradient_reverse_mode(group):
     err = np.max(np.abs(dL - ref["dL"])) / np.max(np.abs(ref["dL"]))
     print(f"{group}: reverse-mode ∂L/∂Y vs the previous forward mode: {err:.1e}")
     assert err < 1e-10
+
+
+def _one_state_at_a_time(fn, ref):
+    """fn(Y, m, r, d, s) for every (state, muscle) of the reference, each evaluated on its own (a ``lax.map``
+    over the rows, so a ``batch_all`` cond inside is a real branch per row, as in one simulated trajectory)."""
+    n, k = ref["Y"].shape[:2]
+    rows = [ref["Y"].reshape((n * k,) + ref["Y"].shape[2:]), ref["mask"].reshape(n * k, -1),
+            ref["in_range"].reshape((n * k,) + ref["in_range"].shape[2:]),
+            np.tile(ref["dims"], (n, 1, 1)), np.tile(ref["sid"], (n, 1))]
+    out = jax.jit(lambda *a: jax.lax.map(lambda r: fn(*r), a))(*rows)
+    return jax.tree_util.tree_map(lambda v: np.asarray(v).reshape((n, k) + v.shape[1:]), out)
+
+
+@pytest.mark.parametrize("group", ["Rajagopal2016:gaslat_r", "arm26:TRIlong"])
+def test_a_pass_reuses_the_surface_paths_it_has_built(group):
+    """With several wraps a later pass rebuilds a slot's surface path only when its segment ends changed
+    (bitwise) since it was built. Counted one state at a time: fewer builds than slot visits, the lengths
+    those of the reference, and reverse-mode ∂L/∂Y the previous implementation's forward mode (1e-10, as
+    above; cylinders) wherever a path was reused."""
+    import musculax.wrapping.muscle_path as MP
+    ref = _reference()[group]
+    g = _geometry(ref)
+    counts = {"visits": 0, "builds": 0}
+    choose, build = MP._choose, MP.surface_path
+
+    def counted(name, f):
+        def wrapper(*a, **k):
+            jax.debug.callback(lambda: counts.__setitem__(name, counts[name] + 1))
+            return f(*a, **k)
+        return wrapper
+
+    jax.clear_caches()          # the path functions are nested jits: trace them again with the counters
+    try:
+        with mock.patch.object(MP, "_choose", counted("visits", choose)), \
+                mock.patch.object(MP, "surface_path", counted("builds", build)):
+            L = _one_state_at_a_time(lambda *a: g(*a)[0], ref)
+            jax.effects_barrier()
+    finally:
+        jax.clear_caches()
+    print(f"{group}: {counts['builds']} surface paths built in {counts['visits']} slot visits")
+    assert 0 < counts["builds"] < 0.8 * counts["visits"]
+    if "ellipsoid" in [str(k) for k in ref["kinds"]]:
+        assert np.max(np.abs(L - ref["L"]) / ref["L"]) < 1e-6      # Newton polished, as the test above says
+        return
+    assert np.max(np.abs(L - ref["L"]) / ref["L"]) < 1e-12
+    dL = _one_state_at_a_time(jax.grad(lambda *a: g(*a)[0]), ref)
+    assert np.max(np.abs(dL - ref["dL"])) / np.max(np.abs(ref["dL"])) < 1e-10
 
 
 @pytest.mark.parametrize("group", ["arm26:TRIlat", "arm26:BIClong", "Rajagopal2016:glmax1_r", "Rajagopal2016:addbrev_r"])

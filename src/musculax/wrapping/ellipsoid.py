@@ -304,6 +304,28 @@ def _tangent_point(q, ns, pe, near):
     return jnp.where(jnp.abs(pe) < 1e-4, q, pick)
 
 
+def _spd_solve4(H, v):
+    """``H⁻¹ v`` for a symmetric positive-definite (4, 4) ``H`` by an unrolled Cholesky factorisation.
+
+    Elementwise arithmetic only, so XLA fuses it into the LM loop's body (``jnp.linalg.solve`` is a LAPACK
+    factorisation and two triangular solves per damping step). Pivots are floored at 1e-300 so that a
+    singular ``H`` gives large finite steps, not NaN.
+    """
+    n = 4
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = jnp.sqrt(jnp.maximum(H[j, j] - sum(L[j][k] * L[j][k] for k in range(j)), 1e-300))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    y = []
+    for i in range(n):
+        y.append((v[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    return jnp.stack(x)
+
+
 def _lm_tangent(pe, r0, p, A, vs, vs4):
     """OpenSim's calcTangentPoint (Levenberg–Marquardt from r0 = c1), restated; values only (no gradients).
 
@@ -331,7 +353,7 @@ def _lm_tangent(pe, r0, p, A, vs, vs4):
         def damp(c2):
             r, d1, alpha, ssq, ssqo, ee, vt, k = c2
             Hd = H - jnp.diag(diag) + jnp.diag(diag * (1.0 + alpha))
-            vt = dd * jnp.linalg.solve(Hd, v) / 16.0
+            vt = dd * _spd_solve4(Hd, v) / 16.0
             r, d1 = r + vt[:3], d1 + vt[3]
             s_new, ee = res(r, d1)
             return r, d1, alpha * 4.0, s_new, ssq, ee, vt, k + 1

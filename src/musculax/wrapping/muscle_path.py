@@ -18,7 +18,7 @@ import numpy as np
 from .ellipsoid import ellipsoid_path_q, ellipsoid_point_at, ellipsoid_wraps
 from .geometry import (QUADRANTS, _cylinder_assemble, _cylinder_raw, _cylinder_slid, _safe_norm, _segment_crosses,
                        _sphere_decision, point_at, sphere_path)
-from .loops import until_done
+from .loops import batch_all, until_done
 
 
 # ----------------------------------------------------------- one wrapped segment
@@ -144,6 +144,8 @@ class _PathState(NamedTuple):
     paths: tuple        # per slot: the surface path of the segment it wraps (surface coordinates)
     seen: jax.Array     # (N,) bool: OpenSim has cached this node's ground location (see _cache_reads)
     pos_seen: jax.Array  # (N, 3) m: that cached location
+    ends: jax.Array     # (W, 2, 3) m: the segment ends (surface coordinates) each slot's path was built from
+    built: jax.Array    # (W,) bool: ``paths[w]`` and ``ends[w]`` hold a built path (False before the first)
 
 
 def _cache_reads(st):
@@ -259,7 +261,16 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         return path.length - _safe_norm(b - a)
 
     c, wraps = _choose(kinds[w], quads[w], nd(qint), method, len(kinds) == 1, nd(S), seg_ok, nd(dims[w]), change_of)
-    pc, _ = surface_path(kinds[w], quads[w], method, S[c], S[c + 1], dims[w], arc_segments, len(kinds) == 1, qint)
+    ends = jnp.stack([S[c], S[c + 1]])
+    # A later pass often hands a slot the very segment it wrapped in the pass before (its ends path points,
+    # or tangent points that were themselves rebuilt from the same ends): the path is then the same
+    # function of the inputs, so the built one is reused, derivatives included. The test is bitwise; under
+    # vmap the build is skipped only when every element of the batch may skip it (loops.batch_all).
+    same = st.built[w] & jnp.all(nd(ends) == nd(st.ends[w]))
+    pc = jax.lax.cond(
+        batch_all(same), lambda: st.paths[w],
+        lambda: surface_path(kinds[w], quads[w], method, ends[0], ends[1], dims[w], arc_segments, len(kinds) == 1,
+                             qint)[0])
     ka, kb = skey[c], skey[c + 1]
     t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
     inf = jnp.inf
@@ -269,7 +280,8 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
                   .at[n2].set(jnp.where(wraps, ka + 2.0 * (kb - ka) / 3.0, inf)),
         present=st.present.at[n1].set(wraps).at[n2].set(wraps),
         arc=st.arc.at[w].set(jnp.where(wraps, pc.arc, 0.0)),
-        paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen)
+        paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen,
+        ends=st.ends.at[w].set(ends), built=st.built.at[w].set(True))
 
 
 # Both path functions are nested jits: a program traces a wrap group's geometry once however many
@@ -296,7 +308,9 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     wrap and the second has a point inside its surface.
 
     Cost: each wrap decides all candidate segments in closed form and builds its surface path once, for
-    the segment it takes (:func:`_choose`). The passes are :func:`.loops.until_done`: a fixed-count
+    the segment it takes (:func:`_choose`), and not again in a later pass that hands it the same segment
+    ends (bitwise; a real branch on one state, under ``vmap`` only when the whole batch may skip it:
+    arm26's muscle-driven RK4 step 1.29× faster, benchmarks/bench_pass_reuse.py). The passes are :func:`.loops.until_done`: a fixed-count
     ``scan`` that skips the passes after the stop (under ``vmap``: once every muscle and state of the
     batch has stopped). They are not an equation solve (OpenSim stops at a 0.5 mm change, and its cached
     reads make the stopped length path-dependent), so the result is OpenSim's stopped one and its exact
@@ -332,7 +346,7 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
                     key=jnp.concatenate([jnp.arange(P, dtype=jnp.float64), jnp.full(2 * W, jnp.inf)]),
                     present=jnp.concatenate([mask, jnp.zeros(2 * W, bool)]),
                     arc=jnp.zeros(W), paths=blank, seen=jnp.zeros(P + 2 * W, bool),
-                    pos_seen=jnp.zeros((P + 2 * W, 3)))
+                    pos_seen=jnp.zeros((P + 2 * W, 3)), ends=jnp.zeros((W, 2, 3)), built=jnp.zeros(W, bool))
     # OpenSim's reported length reads cached tangent points (_cache_reads); with one wrap (one pass)
     # they are the final ones, so only several-wrap paths of the "opensim" method differ.
     stale = method == "opensim" and W > 1
