@@ -310,9 +310,9 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     Cost: each wrap decides all candidate segments in closed form and builds its surface path once, for
     the segment it takes (:func:`_choose`), and not again in a later pass that hands it the same segment
     ends (bitwise; a real branch on one state, under ``vmap`` only when the whole batch may skip it:
-    arm26's muscle-driven RK4 step 1.29× faster, benchmarks/bench_pass_reuse.py). The passes are :func:`.loops.until_done`: a fixed-count
-    ``scan`` that skips the passes after the stop (under ``vmap``: once every muscle and state of the
-    batch has stopped). They are not an equation solve (OpenSim stops at a 0.5 mm change, and its cached
+    arm26's muscle-driven RK4 step 1.31× faster, benchmarks/bench_pass_reuse.py). The passes are
+    :func:`.loops.until_done`: a fixed-count ``scan`` that skips the passes after the stop (under
+    ``vmap``: once every muscle and state of the batch has stopped). They are not an equation solve (OpenSim stops at a 0.5 mm change, and its cached
     reads make the stopped length path-dependent), so the result is OpenSim's stopped one and its exact
     derivative is the one through the passes taken, which this gives in every mode (forward, reverse,
     nested); the implicit-function theorem is used inside (the ellipsoid's closest points), where an
