@@ -20,6 +20,7 @@ import musculax  # noqa: F401  (float64)
 from musculax.wrapping import ellipsoid as E
 from musculax.wrapping import geometry as G
 from musculax.wrapping import loops
+from musculax.wrapping import muscle_path as MP
 from musculax.wrapping.geometry import QUADRANTS, cylinder_path, cylinder_path_q
 from musculax.wrapping.muscle_path import single_wrap_length, wrapped_geometry
 
@@ -281,16 +282,23 @@ def _over_states(fn, ref):
 
 
 @contextlib.contextmanager
-def _opensim_newton():
-    """OpenSim's stopped Newton in place of the polished root, inside the path functions. Those are
-    nested jits whose traces JAX keeps, so the caches go on entry (or the polished trace would be
-    reused) and on exit (or the stopped one would be, by later tests)."""
+def _patched(*patches):
+    """``mock.patch.object(module, name, value)`` for each ``(module, name, value)``, inside the path
+    functions. Those are nested jits whose traces JAX keeps, so the caches go on entry (or the unpatched
+    trace would be reused) and on exit (or the patched one would be, by later tests)."""
     jax.clear_caches()
     try:
-        with mock.patch.object(E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)):
+        with contextlib.ExitStack() as stack:
+            for mod, name, value in patches:
+                stack.enter_context(mock.patch.object(mod, name, value))
             yield
     finally:
         jax.clear_caches()
+
+
+def _opensim_newton():
+    """OpenSim's stopped Newton in place of the polished root."""
+    return _patched((E, "_eberly_root", lambda a2, k, t0: E._eberly_root_fixed(a2, k, t0, polish=False)))
 
 
 REF_GROUPS = ["arm26:TRIlat", "arm26:TRIlong", "arm26:BIClong", "Rajagopal2016:glmax1_r",
@@ -352,7 +360,6 @@ def test_a_pass_reuses_the_surface_paths_it_has_built(group):
     (bitwise) since it was built. Counted one state at a time: fewer builds than slot visits, the lengths
     those of the reference, and reverse-mode ∂L/∂Y the previous implementation's forward mode (1e-10, as
     above; cylinders) wherever a path was reused."""
-    import musculax.wrapping.muscle_path as MP
     ref = _reference()[group]
     g = _geometry(ref)
     counts = {"visits": 0, "builds": 0}
@@ -364,14 +371,9 @@ def test_a_pass_reuses_the_surface_paths_it_has_built(group):
             return f(*a, **k)
         return wrapper
 
-    jax.clear_caches()          # the path functions are nested jits: trace them again with the counters
-    try:
-        with mock.patch.object(MP, "_choose", counted("visits", choose)), \
-                mock.patch.object(MP, "surface_path", counted("builds", build)):
-            L = _one_state_at_a_time(lambda *a: g(*a)[0], ref)
-            jax.effects_barrier()
-    finally:
-        jax.clear_caches()
+    with _patched((MP, "_choose", counted("visits", choose)), (MP, "surface_path", counted("builds", build))):
+        L = _one_state_at_a_time(lambda *a: g(*a)[0], ref)
+        jax.effects_barrier()
     print(f"{group}: {counts['builds']} surface paths built in {counts['visits']} slot visits")
     assert 0 < counts["builds"] < 0.8 * counts["visits"]
     if "ellipsoid" in [str(k) for k in ref["kinds"]]:

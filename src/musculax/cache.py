@@ -14,6 +14,7 @@ all of them, with their memory and their code's memory mappings (see its docstri
 
 from __future__ import annotations
 
+import gc
 import os
 from pathlib import Path
 
@@ -51,8 +52,6 @@ def release_compiled() -> None:
     (``vm.max_map_count``). A process that compiles a few dozen wrapped-path programs without
     releasing them reaches the limit and crashes inside XLA's next compile (SIGSEGV or SIGABRT).
     """
-    import gc
-
     from . import model as _model
 
     _model._CHECK_CACHE.clear()

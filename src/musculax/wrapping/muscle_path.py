@@ -145,6 +145,7 @@ class _PathState(NamedTuple):
     seen: jax.Array     # (N,) bool: OpenSim has cached this node's ground location (see _cache_reads)
     pos_seen: jax.Array  # (N, 3) m: that cached location
     ends: jax.Array     # (W, 2, 3) m: the segment ends (surface coordinates) each slot's path was built from
+                        # (values only: they are compared, never differentiated)
     built: jax.Array    # (W,) bool: ``paths[w]`` and ``ends[w]`` hold a built path (False before the first)
 
 
@@ -266,7 +267,7 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
     # or tangent points that were themselves rebuilt from the same ends): the path is then the same
     # function of the inputs, so the built one is reused, derivatives included. The test is bitwise; under
     # vmap the build is skipped only when every element of the batch may skip it (loops.batch_all).
-    same = st.built[w] & jnp.all(nd(ends) == nd(st.ends[w]))
+    same = st.built[w] & jnp.all(nd(ends) == st.ends[w])
     pc = jax.lax.cond(
         batch_all(same), lambda: st.paths[w],
         lambda: surface_path(kinds[w], quads[w], method, ends[0], ends[1], dims[w], arc_segments, len(kinds) == 1,
@@ -281,7 +282,7 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         present=st.present.at[n1].set(wraps).at[n2].set(wraps),
         arc=st.arc.at[w].set(jnp.where(wraps, pc.arc, 0.0)),
         paths=st.paths[:w] + (pc,) + st.paths[w + 1:], seen=st.seen, pos_seen=st.pos_seen,
-        ends=st.ends.at[w].set(ends), built=st.built.at[w].set(True))
+        ends=st.ends.at[w].set(nd(ends)), built=st.built.at[w].set(True))
 
 
 # Both path functions are nested jits: a program traces a wrap group's geometry once however many
@@ -312,11 +313,11 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     ends (bitwise; a real branch on one state, under ``vmap`` only when the whole batch may skip it:
     arm26's muscle-driven RK4 step 1.31× faster, benchmarks/bench_pass_reuse.py). The passes are
     :func:`.loops.until_done`: a fixed-count ``scan`` that skips the passes after the stop (under
-    ``vmap``: once every muscle and state of the batch has stopped). They are not an equation solve (OpenSim stops at a 0.5 mm change, and its cached
-    reads make the stopped length path-dependent), so the result is OpenSim's stopped one and its exact
-    derivative is the one through the passes taken, which this gives in every mode (forward, reverse,
-    nested); the implicit-function theorem is used inside (the ellipsoid's closest points), where an
-    equation is solved.
+    ``vmap``: once every muscle and state of the batch has stopped). They are not an equation solve
+    (OpenSim stops at a 0.5 mm change, and its cached reads make the stopped length path-dependent), so
+    the result is OpenSim's stopped one and its exact derivative is the one through the passes taken,
+    which this gives in every mode (forward, reverse, nested); the implicit-function theorem is used
+    inside (the ellipsoid's closest points), where an equation is solved.
 
     Args:
       kinds, quads, method: static surface variant per wrap slot (W = len(kinds)); a quadrant None takes
