@@ -61,3 +61,44 @@ def test_persistent_cache_stores_programs_and_a_second_process_gets_the_same_num
     q2, hits2 = run()
     assert q2 == q1 and int(hits2) >= 1
     assert sorted(p.name for p in folder.iterdir()) == entries
+
+
+XLA_SCRIPT = textwrap.dedent("""
+    import os, sys
+    import jax, jax.numpy as jnp
+    if sys.argv[1] == "started":
+        jnp.ones(2).block_until_ready()       # JAX's backend runs before musculax is imported
+    import musculax as mx
+    arm = mx.models.arm(mass_points=4)
+    ds = mx.derivative(arm, mx.State(jnp.array([0.5, 1.0]), jnp.array([0.3, -0.2])))
+    print(os.environ.get("XLA_FLAGS", ""), "|", mx.cache.xla_defaults_applied, "|", float(ds.qd[0]).hex())
+""")
+
+
+def _xla_child(how, **env):
+    import os
+
+    e = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
+    out = subprocess.run([sys.executable, "-c", XLA_SCRIPT, how], capture_output=True, text=True, check=True,
+                         env=dict(e, **env)).stdout.split("|")
+    return out[0].split(), out[1].strip() == "True", float.fromhex(out[2].strip())
+
+
+def test_xla_defaults_are_set_at_import_unless_the_user_chose():
+    """``import musculax`` adds its XLA:CPU flag to ``$XLA_FLAGS`` (keeping the user's other flags), and
+    leaves it alone when the user set that flag, opted out, or JAX's backend had already started (XLA
+    has read its flags then). Either way the numbers agree to rounding (the code generator changes, not
+    the arithmetic; 1e-12 relative)."""
+    (flag,) = mx.cache.XLA_CPU_DEFAULTS
+    name = flag.split("=")[0]
+    flags, on, qdd = _xla_child("fresh")
+    assert flags == [flag] and on
+    flags, on, _ = _xla_child("fresh", XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    assert flags == ["--xla_force_host_platform_device_count=2", flag] and on
+    flags, on, _ = _xla_child("fresh", XLA_FLAGS=f"{name}=true")
+    assert flags == [f"{name}=true"] and not on
+    flags, on, qdd_off = _xla_child("fresh", MUSCULAX_XLA_DEFAULTS="0")
+    assert flags == [] and not on
+    flags, on, _ = _xla_child("started")
+    assert flags == [] and not on
+    assert abs(qdd - qdd_off) <= 1e-12 * abs(qdd_off)

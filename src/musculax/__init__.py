@@ -9,6 +9,9 @@ record stage by stage (:mod:`musculax.pipeline`: ``fwd_position`` → ``fwd_velo
 
 import jax as _jax
 
+from .cache import apply_xla_defaults as _apply_xla_defaults
+
+_apply_xla_defaults()  # before anything starts JAX's backend (XLA reads its flags then)
 _jax.config.update("jax_enable_x64", True)
 
 from .errors import ModelError, MotionError  # noqa: E402

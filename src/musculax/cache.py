@@ -7,6 +7,9 @@ stored under ``$MUSCULAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/musculax/jax``, els
 ``~/.cache/musculax/jax``; JAX keys every entry on the program, the JAX/XLA versions and the
 device, so a stale entry is never used.
 
+:func:`apply_xla_defaults` (run by ``import musculax``) sets musculax's XLA:CPU code-generation
+option, which cuts the compile time of its programs by about a third at the same run time.
+
 :func:`release_compiled` drops the compiled programs a process holds in memory: a long-running
 process that compiles many different programs (sweeps over models, test suites) otherwise keeps
 all of them, with their memory and their code's memory mappings (see its docstring).
@@ -19,6 +22,47 @@ import os
 from pathlib import Path
 
 import jax
+
+#: XLA:CPU options musculax turns on by default. XLA's older (non-"fusion emitter") CPU code
+#: generator compiles musculax's programs ~1/3 faster (wrapped paths, mass matrices with wrapped
+#: mass points, simulate loops) and runs them as fast or 5-10 % faster; outputs agree to rounding
+#: (benchmarks/bench_xla_flags.py, docs/BENCHMARKS.md).
+XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",)
+#: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
+#: know, so another version gets XLA's own defaults until the flags are checked there.
+XLA_DEFAULTS_JAXLIB = ((0, 10), (0, 11))
+#: whether :func:`apply_xla_defaults` put the flags in effect in this process
+xla_defaults_applied = False
+
+
+def _jaxlib_version():
+    import jaxlib
+
+    return tuple(int(p) for p in jaxlib.__version__.split(".")[:2])
+
+
+def apply_xla_defaults() -> bool:
+    """Add :data:`XLA_CPU_DEFAULTS` to ``$XLA_FLAGS`` (called by ``import musculax``); returns
+    whether they are in effect.
+
+    Nothing is changed where it cannot take effect or is not wanted: once JAX has started its
+    backends (XLA reads its flags then), when ``$XLA_FLAGS`` already sets a flag of the same name
+    (the user's choice wins), on a jaxlib outside :data:`XLA_DEFAULTS_JAXLIB`, or with
+    ``MUSCULAX_XLA_DEFAULTS=0``.
+    """
+    global xla_defaults_applied
+    from jax._src import xla_bridge
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    low, high = XLA_DEFAULTS_JAXLIB
+    if (os.environ.get("MUSCULAX_XLA_DEFAULTS", "1").strip() == "0" or xla_bridge.backends_are_initialized()
+            or not low <= _jaxlib_version() < high):
+        return xla_defaults_applied
+    add = [f for f in XLA_CPU_DEFAULTS if f.split("=", 1)[0] not in flags]
+    if add:
+        os.environ["XLA_FLAGS"] = " ".join([flags] + add).strip()
+    xla_defaults_applied = all(f in os.environ.get("XLA_FLAGS", "").split() for f in XLA_CPU_DEFAULTS)
+    return xla_defaults_applied
 
 
 def default_cache_dir() -> Path:
