@@ -69,9 +69,11 @@ XLA_SCRIPT = textwrap.dedent("""
     if sys.argv[1] == "started":
         jnp.ones(2).block_until_ready()       # JAX's backend runs before musculax is imported
     import musculax as mx
-    arm = mx.models.arm(mass_points=4)
-    ds = mx.derivative(arm, mx.State(jnp.array([0.5, 1.0]), jnp.array([0.3, -0.2])))
-    print(os.environ.get("XLA_FLAGS", ""), "|", mx.cache.xla_defaults_applied, "|", float(ds.qd[0]).hex())
+    qdd = float("nan")
+    if sys.argv[1] == "compute":
+        arm = mx.models.arm(mass_points=4)
+        qdd = float(mx.derivative(arm, mx.State(jnp.array([0.5, 1.0]), jnp.array([0.3, -0.2]))).qd[0])
+    print(os.environ.get("XLA_FLAGS", ""), "|", mx.cache.xla_defaults_applied, "|", qdd.hex())
 """)
 
 
@@ -91,14 +93,12 @@ def test_xla_defaults_are_set_at_import_unless_the_user_chose():
     the arithmetic; 1e-12 relative)."""
     (flag,) = mx.cache.XLA_CPU_DEFAULTS
     name = flag.split("=")[0]
-    flags, on, qdd = _xla_child("fresh")
-    assert flags == [flag] and on
-    flags, on, _ = _xla_child("fresh", XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    flags, on, qdd = _xla_child("compute", XLA_FLAGS="--xla_force_host_platform_device_count=2")
     assert flags == ["--xla_force_host_platform_device_count=2", flag] and on
-    flags, on, _ = _xla_child("fresh", XLA_FLAGS=f"{name}=true")
-    assert flags == [f"{name}=true"] and not on
-    flags, on, qdd_off = _xla_child("fresh", MUSCULAX_XLA_DEFAULTS="0")
-    assert flags == [] and not on
-    flags, on, _ = _xla_child("started")
+    flags, on, qdd_off = _xla_child("compute", MUSCULAX_XLA_DEFAULTS="0")
     assert flags == [] and not on
     assert abs(qdd - qdd_off) <= 1e-12 * abs(qdd_off)
+    flags, on, _ = _xla_child("import", XLA_FLAGS=f"{name}=true")
+    assert flags == [f"{name}=true"] and not on
+    flags, on, _ = _xla_child("started")
+    assert flags == [] and not on
