@@ -1,5 +1,6 @@
 """Compiled programs: released from memory on request, stored on disk by the persistent cache (issue 10, item 6)."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -78,8 +79,6 @@ XLA_SCRIPT = textwrap.dedent("""
 
 
 def _xla_child(how, **env):
-    import os
-
     e = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
     out = subprocess.run([sys.executable, "-c", XLA_SCRIPT, how], capture_output=True, text=True, check=True,
                          env=dict(e, **env)).stdout.split("|")

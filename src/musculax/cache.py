@@ -8,7 +8,7 @@ stored under ``$MUSCULAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/musculax/jax``, els
 device, so a stale entry is never used.
 
 :func:`apply_xla_defaults` (run by ``import musculax``) sets musculax's XLA:CPU code-generation
-option, which cuts the compile time of its programs by about a third at the same run time.
+option, with which its programs compile 1.1-2.2x faster at the same run time.
 
 :func:`release_compiled` drops the compiled programs a process holds in memory: a long-running
 process that compiles many different programs (sweeps over models, test suites) otherwise keeps
@@ -24,9 +24,9 @@ from pathlib import Path
 import jax
 
 #: XLA:CPU options musculax turns on by default. XLA's older (non-"fusion emitter") CPU code
-#: generator compiles musculax's programs ~1/3 faster (wrapped paths, mass matrices with wrapped
-#: mass points, simulate loops) and runs them as fast or 5-10 % faster; outputs agree to rounding
-#: (benchmarks/bench_xla_flags.py, docs/BENCHMARKS.md).
+#: generator compiles musculax's programs 1.1-2.2x faster (wrapped paths, mass matrices with
+#: wrapped mass points, simulate loops) and runs them as fast or up to 1.2x faster; outputs agree
+#: to rounding (benchmarks/bench_xla_flags.py, docs/BENCHMARKS.md).
 XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",)
 #: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
 #: know, so another version gets XLA's own defaults until the flags are checked there.
@@ -36,9 +36,13 @@ xla_defaults_applied = False
 
 
 def _jaxlib_version():
+    """``(major, minor)`` of the installed jaxlib, ``None`` if its version string is not of that form."""
+    import re
+
     import jaxlib
 
-    return tuple(int(p) for p in jaxlib.__version__.split(".")[:2])
+    m = re.match(r"(\d+)\.(\d+)", jaxlib.__version__)
+    return (int(m[1]), int(m[2])) if m else None
 
 
 def apply_xla_defaults() -> bool:
@@ -51,13 +55,15 @@ def apply_xla_defaults() -> bool:
     ``MUSCULAX_XLA_DEFAULTS=0``.
     """
     global xla_defaults_applied
-    from jax._src import xla_bridge
-
-    flags = os.environ.get("XLA_FLAGS", "")
     low, high = XLA_DEFAULTS_JAXLIB
-    if (os.environ.get("MUSCULAX_XLA_DEFAULTS", "1").strip() == "0" or xla_bridge.backends_are_initialized()
-            or not low <= _jaxlib_version() < high):
+    version = _jaxlib_version()
+    if os.environ.get("MUSCULAX_XLA_DEFAULTS", "1").strip() == "0" or version is None or not low <= version < high:
         return xla_defaults_applied
+    from jax._src import xla_bridge   # private, hence the version window above
+
+    if xla_bridge.backends_are_initialized():
+        return xla_defaults_applied
+    flags = os.environ.get("XLA_FLAGS", "")
     add = [f for f in XLA_CPU_DEFAULTS if f.split("=", 1)[0] not in flags]
     if add:
         os.environ["XLA_FLAGS"] = " ".join([flags] + add).strip()
