@@ -92,8 +92,10 @@ def test_xla_defaults_are_set_at_import_unless_the_user_chose():
     the arithmetic; 1e-12 relative)."""
     (flag,) = mx.cache.XLA_CPU_DEFAULTS
     name = flag.split("=")[0]
+    low, high = mx.cache.XLA_DEFAULTS_JAXLIB
+    measured = low <= mx.cache._jaxlib_version() < high     # another jaxlib keeps XLA's defaults
     flags, on, qdd = _xla_child("compute", XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    assert flags == ["--xla_force_host_platform_device_count=2", flag] and on
+    assert flags == ["--xla_force_host_platform_device_count=2"] + [flag] * measured and on == measured
     flags, on, qdd_off = _xla_child("compute", MUSCULAX_XLA_DEFAULTS="0")
     assert flags == [] and not on
     assert abs(qdd - qdd_off) <= 1e-12 * abs(qdd_off)
