@@ -28,17 +28,17 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.suite import _baseline_worktree  # noqa: E402
 
 CHILD = textwrap.dedent("""
-    import json, sys, time
+    import json, sys
     import jax, jax.numpy as jnp, numpy as np
     import musculax as mx
     from musculax.kinematics import kinematics_position
     from musculax.paths import muscle_subset, path_lengths
 
+    sys.path.insert(0, sys.argv[-1])   # benchmarks/, for its timing helper
+    from timing import timed_call
+
     def best(f, n):
-        ts = []
-        for _ in range(n):
-            t = time.perf_counter(); jax.block_until_ready(f()); ts.append(time.perf_counter() - t)
-        return min(ts)
+        return timed_call(f, (), n, stat=min)
 
     model = mx.load_osim(sys.argv[1], warn=False)
     ms = model.muscles
@@ -69,14 +69,16 @@ def main(argv=None):
     ap.add_argument("--baseline-rev", default="8297f80")
     ap.add_argument("--rounds", type=int, default=2)
     a = ap.parse_args(argv)
-    env = dict(os.environ, MUSCULAX_NO_CACHE="1")
+    # both versions under XLA's own code generator: the comparison is of the pass memo alone
+    # (musculax.cache.XLA_CPU_DEFAULTS came later and is measured by bench_xla_flags.py)
+    env = dict(os.environ, MUSCULAX_NO_CACHE="1", MUSCULAX_XLA_DEFAULTS="0")
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     res = {"previous": [], "now": []}
     with _baseline_worktree(a.baseline_rev) as old_src:
         for _ in range(a.rounds):
             for name, src in (("previous", old_src), ("now", ROOT / "src")):
                 e = dict(env, PYTHONPATH=str(src))
-                r = subprocess.run([sys.executable, "-c", CHILD, a.model], env=e, capture_output=True, text=True,
+                r = subprocess.run([sys.executable, "-c", CHILD, a.model, str(ROOT / "benchmarks")], env=e, capture_output=True, text=True,
                                    check=True, cwd=str(src.parent))
                 res[name].append(json.loads(r.stdout.strip().splitlines()[-1]))
     dq = max(abs(x - y) for p, n in zip(res["previous"], res["now"])

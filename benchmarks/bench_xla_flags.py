@@ -45,11 +45,11 @@ CHILD = textwrap.dedent("""
     monitoring.register_event_duration_secs_listener(
         lambda e, d, **k: compile_s.__setitem__(0, compile_s[0] + d) if e.endswith("backend_compile_duration") else None)
 
+    sys.path.insert(0, sys.argv[-1])   # benchmarks/, for its timing helper
+    from timing import timed_call
+
     def best(f, n=5):
-        ts = []
-        for _ in range(n):
-            t = time.perf_counter(); jax.block_until_ready(f()); ts.append(time.perf_counter() - t)
-        return min(ts)
+        return timed_call(f, (), n, stat=min)
 
     rng = np.random.default_rng(0)
     if case in ("lma", "M_phys", "fd_phys", "arm26_rk4"):
@@ -90,7 +90,7 @@ CHILD = textwrap.dedent("""
 
 def run(case, models, defaults):
     env = dict(os.environ, MUSCULAX_XLA_DEFAULTS="1" if defaults else "0")
-    p = subprocess.run([sys.executable, "-c", CHILD, case, str(models)], env=env, capture_output=True, text=True,
+    p = subprocess.run([sys.executable, "-c", CHILD, case, str(models), str(ROOT / "benchmarks")], env=env, capture_output=True, text=True,
                        check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])
 

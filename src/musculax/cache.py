@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gc
 import os
+import re
 from pathlib import Path
 
 import jax
@@ -37,8 +38,6 @@ xla_defaults_applied = False
 
 def _jaxlib_version():
     """``(major, minor)`` of the installed jaxlib, ``None`` if its version string is not of that form."""
-    import re
-
     import jaxlib
 
     m = re.match(r"(\d+)\.(\d+)", jaxlib.__version__)
