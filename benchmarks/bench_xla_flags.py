@@ -1,4 +1,4 @@
-"""musculax's XLA:CPU default (``musculax.cache.XLA_CPU_DEFAULTS``) against XLA's own, in the same script.
+"""musculax's XLA:CPU defaults (``musculax.cache.XLA_CPU_DEFAULTS``) against XLA's own, in the same script.
 
 Each case runs in a fresh subprocess (XLA reads its flags when JAX starts its backend), once with
 ``MUSCULAX_XLA_DEFAULTS=0`` (XLA's defaults) and once with musculax's, alternating for ``--rounds``
@@ -12,7 +12,15 @@ outputs of both settings are compared (max abs difference). The table gives the 
 * ``fd_phys``: arm26 ``forward_dynamics`` with physiological muscle mass (adds ``J̇ q̇`` of those points);
 * ``arm_rk4``: the example arm (massless), RK4 inside ``simulate``, 2000 steps of 0.1 ms, per step;
 * ``arm26_rk4``: arm26 muscle-driven RK4 (excitations 0.2), 50 steps of 1 ms, per step;
-* ``raj_fd``: Rajagopal2016 (massless) ``forward_dynamics`` vmapped over 256 states, per state.
+* ``raj_fd``: Rajagopal2016 (massless) ``forward_dynamics`` vmapped over 256 states, per state;
+* ``leg_rk4``: leg6dof9musc muscle-driven RK4 (excitations 0.05), 200 steps of 1 ms, per step;
+* ``arm_batch``: the example arm (massless), ``simulate_batch`` of 64 trajectories, 500 RK4 steps of 1 ms,
+  per trajectory-step;
+* ``arm_grad``: the example arm (massless), gradient of a 500-step RK4 loss with respect to the initial
+  state and constant torques, per step.
+
+``--setting LABEL=FLAGS`` (repeatable) adds a column set: musculax's defaults off and ``$XLA_FLAGS`` set to
+FLAGS, e.g. to weigh a candidate flag against the present default.
 
     .venv/bin/python benchmarks/bench_xla_flags.py [--rounds 2] [--models ../shared/models]
 """
@@ -32,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("lma", "M_phys", "fd_phys", "arm_rk4", "arm26_rk4", "raj_fd")
+CASES = ("lma", "M_phys", "fd_phys", "arm_rk4", "arm26_rk4", "raj_fd", "leg_rk4", "arm_batch", "arm_grad")
 
 CHILD = textwrap.dedent("""
     import json, sys, time
@@ -81,6 +89,25 @@ CHILD = textwrap.dedent("""
         z = jnp.zeros_like(Q)
         fd = jax.jit(jax.vmap(lambda q, qd, t: mx.forward_dynamics(r, q, qd, t)))
         f, per = (lambda: fd(Q, z, z)), 256
+    elif case == "leg_rk4":
+        m = mx.load_osim(f"{models}/leg6dof9musc.osim", warn=False)
+        s0 = mx.initial_state(m)
+        u = 0.05 * jnp.ones(m.n_actuators)
+        f, per = (lambda: mx.simulate(m, s0, dt=1e-3, n_steps=200, controls=u, integrator="rk4").q), 200
+    elif case in ("arm_batch", "arm_grad"):
+        arm = mx.models.arm(inertial=False)
+        q0 = jnp.asarray(np.clip(np.asarray(arm.q_default) + 0.1, np.asarray(arm.q_lower), np.asarray(arm.q_upper)))
+        if case == "arm_batch":
+            Q0 = q0 + 0.2 * jnp.asarray(rng.uniform(-1.0, 1.0, (64, arm.nq)))
+            s0 = mx.State(Q0, jnp.zeros_like(Q0))
+            f, per = (lambda: mx.simulate_batch(arm, s0, None, dt=1e-3, n_steps=500, outputs=False).q[:, -1]), 64 * 500
+
+        else:
+            def loss(q, tau):
+                tr = mx.simulate(arm, mx.State(q, jnp.zeros(arm.nq)), tau, dt=1e-3, n_steps=500, outputs=False)
+                return jnp.sum(tr.q[-1] ** 2) + jnp.sum(tr.qd[-1] ** 2)
+            g = jax.jit(jax.grad(loss, (0, 1)))
+            f, per = (lambda: g(q0, jnp.full(arm.nq, 0.1))), 500
     t0 = time.perf_counter(); out = jax.block_until_ready(f()); first = time.perf_counter() - t0
     leaves = [np.asarray(x, float).ravel() for x in jax.tree_util.tree_leaves(out)]
     print(json.dumps({"compile_s": compile_s[0], "first_s": first, "run_us": best(f) / per * 1e6,
@@ -88,8 +115,10 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def run(case, models, defaults):
+def run(case, models, defaults, flags=None):
     env = dict(os.environ, MUSCULAX_XLA_DEFAULTS="1" if defaults else "0")
+    if flags is not None:
+        env["XLA_FLAGS"] = flags
     p = subprocess.run([sys.executable, "-c", CHILD, case, str(models), str(ROOT / "benchmarks")], env=env, capture_output=True, text=True,
                        check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])
@@ -100,27 +129,33 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--models", default=str(ROOT.parent / "shared" / "models"))
     ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--setting", action="append", default=[], metavar="LABEL=FLAGS",
+                    help="another setting: musculax's defaults off, $XLA_FLAGS = FLAGS")
     a = ap.parse_args(argv)
     import jax
     import jaxlib
 
+    settings = [("XLA's defaults", False, None), ("musculax's defaults", True, None)]
+    settings += [(lab, False, fl) for lab, fl in (x.split("=", 1) for x in a.setting)]
     print(f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores ({platform.machine()}), JAX {jax.__version__}, "
           f"jaxlib {jaxlib.__version__}; load average {os.getloadavg()[0]:.1f}; {a.rounds} rounds, best of each")
-    print("| program | XLA default: backend compile (s) | first call (s) | run (µs) | musculax default: backend "
-          "compile (s) | first call (s) | run (µs) | compile ratio | run ratio | max abs diff |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for lab, _, fl in settings[2:]:
+        print(f"# {lab}: XLA_FLAGS={fl!r}")
+    print("| program | setting | backend compile (s) | first call (s) | run (µs) | compile: XLA's / this | "
+          "run: XLA's / this | max abs diff from XLA's |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for case in a.cases.split(","):
-        res = {False: [], True: []}
+        res = [[] for _ in settings]
         for _ in range(a.rounds):
-            for d in (False, True):
-                res[d].append(run(case, a.models, d))
-        assert all(r["applied"] for r in res[True]) and not any(r["applied"] for r in res[False])
-        b = {d: {k: min(r[k] for r in res[d]) for k in ("compile_s", "first_s", "run_us")} for d in res}
-        diff = float(np.max(np.abs(np.asarray(res[True][0]["out"]) - np.asarray(res[False][0]["out"]))))
-        print(f"| {case} | {b[False]['compile_s']:.1f} | {b[False]['first_s']:.1f} | {b[False]['run_us']:.1f} | "
-              f"{b[True]['compile_s']:.1f} | {b[True]['first_s']:.1f} | {b[True]['run_us']:.1f} | "
-              f"{b[False]['compile_s'] / b[True]['compile_s']:.2f}× | {b[False]['run_us'] / b[True]['run_us']:.2f}× | "
-              f"{diff:.1e} |", flush=True)
+            for k, (_, d, fl) in enumerate(settings):
+                res[k].append(run(case, a.models, d, fl))
+        assert all(r["applied"] for r in res[1]) and not any(r["applied"] for r in res[0])
+        b = [{key: min(r[key] for r in rs) for key in ("compile_s", "first_s", "run_us")} for rs in res]
+        for k, (lab, _, _) in enumerate(settings):
+            diff = float(np.max(np.abs(np.asarray(res[k][0]["out"]) - np.asarray(res[0][0]["out"]))))
+            print(f"| {case} | {lab} | {b[k]['compile_s']:.1f} | {b[k]['first_s']:.1f} | {b[k]['run_us']:.1f} | "
+                  f"{b[0]['compile_s'] / b[k]['compile_s']:.2f}× | {b[0]['run_us'] / b[k]['run_us']:.2f}× | "
+                  f"{diff:.1e} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -86,20 +86,20 @@ def _xla_child(how, **env):
 
 
 def test_xla_defaults_are_set_at_import_unless_the_user_chose():
-    """``import musculax`` adds its XLA:CPU flag to ``$XLA_FLAGS`` (keeping the user's other flags), and
-    leaves it alone when the user set that flag, opted out, or JAX's backend had already started (XLA
-    has read its flags then). Either way the numbers agree to rounding (the code generator changes, not
-    the arithmetic; 1e-12 relative)."""
-    (flag,) = mx.cache.XLA_CPU_DEFAULTS
-    name = flag.split("=")[0]
+    """``import musculax`` adds its XLA:CPU flags to ``$XLA_FLAGS`` (keeping the user's other flags), and
+    leaves one alone when the user set that flag (the others are still added), opted out, or JAX's
+    backend had already started (XLA has read its flags then). Either way the numbers agree to rounding
+    (the code generation changes, not the arithmetic; 1e-12 relative)."""
+    defaults = list(mx.cache.XLA_CPU_DEFAULTS)
+    name = defaults[0].split("=")[0]
     low, high = mx.cache.XLA_DEFAULTS_JAXLIB
     measured = low <= mx.cache._jaxlib_version() < high     # another jaxlib keeps XLA's defaults
     flags, on, qdd = _xla_child("compute", XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    assert flags == ["--xla_force_host_platform_device_count=2"] + [flag] * measured and on == measured
+    assert flags == ["--xla_force_host_platform_device_count=2"] + defaults * measured and on == measured
     flags, on, qdd_off = _xla_child("compute", MUSCULAX_XLA_DEFAULTS="0")
     assert flags == [] and not on
     assert abs(qdd - qdd_off) <= 1e-12 * abs(qdd_off)
     flags, on, _ = _xla_child("import", XLA_FLAGS=f"{name}=true")
-    assert flags == [f"{name}=true"] and not on
+    assert flags == [f"{name}=true"] + defaults[1:] * measured and not on
     flags, on, _ = _xla_child("started")
     assert flags == [] and not on

@@ -136,6 +136,46 @@ def test_plane_point_implicit_derivative_matches_iteration_and_differences():
     assert e_it.max() < 1e-9 and e_fd[smooth].max() < 1e-9
 
 
+def test_plane_point_skips_the_fan_only_where_frans_decides():
+    """Where Frans' point alone decides c1 (direction cosine μ ≥ 0.9 and its chord point away from the ends)
+    the fan is not computed: on one state a real branch, under vmap only when every row is Frans-only. The
+    branch changes nothing: per row, c1, the fan weight and the Jacobian equal those with the fan forced
+    (the branch predicate patched to false), and a batch mixing both kinds of rows (all through the fan
+    branch) gives the rows' c1 to rounding."""
+    rng = np.random.default_rng(7)
+    n = 24
+    A = rng.uniform(0.6, 1.5, (n, 3))
+    A *= 3.0 / A.sum(1, keepdims=True)
+    u1 = rng.normal(size=(n, 3))
+    u1[: n // 2] = np.array([-1.0, 0.0, 0.0]) + 0.05 * rng.normal(size=(n // 2, 3))   # nearly along x: Frans
+    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
+    u2 = -u1 + np.where(np.arange(n)[:, None] < n // 2, 0.02, 0.6) * rng.normal(size=(n, 3))
+    u2 /= np.linalg.norm(u2, axis=1, keepdims=True)
+    r1, r2 = u1 * A * 0.999, u2 * A * 0.999
+    X = jnp.asarray(np.concatenate([A, r1, r2, (r1 - r2) * rng.uniform(1.2, 2.0, (n, 1))], 1))
+    def per_row():
+        # new functions each time, so that no trace from before a patch is reused
+        f = lambda x: E._plane_point(x[:3], x[3:6], x[6:9], x[9:])  # noqa: E731
+        one, jone = jax.jit(f), jax.jit(jax.jacfwd(lambda x: f(x)[0]))
+        return [(np.asarray(one(x)[0]), float(one(x)[1]), np.asarray(jone(x))) for x in X]
+
+    rows = per_row()
+    with mock.patch.object(E, "batch_all", lambda done: jnp.zeros((), bool)):
+        forced = per_row()
+    frans = np.array([np.isneginf(fw) for _, fw, _ in rows])   # OpenSim's sentinel: Frans' point only
+    assert 0 < frans.sum() < n
+    for (c, fw, J), (c_f, fw_f, J_f), fr in zip(rows, forced, frans):
+        # Frans-only rows: the skip against the fan branch's selection of the same point. Fan rows take the
+        # fan branch both times, in two programs that XLA fuses differently: 1 ulp in fw, and Eberly's
+        # stopping rule (|f| < 1e-9) can then stop a fan sample one Newton step apart (measured 3.5e-12 of
+        # the largest Jacobian entry)
+        assert fw == fw_f if fr else abs(fw - fw_f) <= 1e-15
+        np.testing.assert_allclose(c, c_f, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J, J_f, rtol=0, atol=(1e-14 if fr else 1e-11) * np.abs(J_f).max())
+    c_b = np.asarray(jax.jit(jax.vmap(lambda x: E._plane_point(x[:3], x[3:6], x[6:9], x[9:])[0]))(X))
+    np.testing.assert_allclose(c_b, np.stack([c for c, _, _ in rows]), rtol=0, atol=1e-15)
+
+
 def test_lm_step_solve_equals_lapack_and_stays_finite():
     """The LM tangent iteration's unrolled 4×4 Cholesky solve equals LAPACK's LU solve on damped
     Gauss–Newton matrices J Jᵀ + αD (relative 1e-12; both backward stable, the systems well conditioned)

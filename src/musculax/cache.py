@@ -8,7 +8,8 @@ stored under ``$MUSCULAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/musculax/jax``, els
 device, so a stale entry is never used.
 
 :func:`apply_xla_defaults` (run by ``import musculax``) sets musculax's XLA:CPU code-generation
-option, with which its programs compile 1.1-2.2x faster at the same run time.
+options (:data:`XLA_CPU_DEFAULTS`): its programs compile 1.1-2.2x faster, and those with OpenSim's
+wrapping iterations run up to 1.4x faster.
 
 :func:`release_compiled` drops the compiled programs a process holds in memory: a long-running
 process that compiles many different programs (sweeps over models, test suites) otherwise keeps
@@ -24,11 +25,21 @@ from pathlib import Path
 
 import jax
 
-#: XLA:CPU options musculax turns on by default. XLA's older (non-"fusion emitter") CPU code
-#: generator compiles musculax's programs 1.1-2.2x faster (wrapped paths, mass matrices with
-#: wrapped mass points, simulate loops) and runs them as fast or up to 1.2x faster; outputs agree
-#: to rounding (benchmarks/bench_xla_flags.py, docs/BENCHMARKS.md).
-XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",)
+#: XLA:CPU options musculax turns on by default (benchmarks/bench_xla_flags.py, docs/BENCHMARKS.md):
+#:
+#: * XLA's older (non-"fusion emitter") CPU code generator compiles musculax's programs 1.1-2.2x
+#:   faster (wrapped paths, mass matrices with wrapped mass points, simulate loops) and runs them as
+#:   fast or up to 1.2x faster;
+#: * XLA:CPU runs a while loop whose one iteration touches fewer bytes than a threshold (1 kB by
+#:   default) as one compiled function instead of dispatching each of its kernels per iteration.
+#:   OpenSim's wrapping heuristics (the several-wrap passes, the cylinder's tangent-point slide, the
+#:   ellipsoid's Levenberg-Marquardt and Newton loops) are long chains of tiny kernels, so at 100 kB
+#:   arm26's muscle-driven RK4 step runs 1.4x faster and compiles faster; the other programs
+#:   measured run the same.
+#:
+#: Outputs agree to rounding.
+XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
+                    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=100000")
 #: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
 #: know, so another version gets XLA's own defaults until the flags are checked there.
 XLA_DEFAULTS_JAXLIB = ((0, 10), (0, 11))

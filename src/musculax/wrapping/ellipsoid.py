@@ -23,7 +23,8 @@ wraps in that plane's elliptical cross-section.
    to their closest surface points (Eberly's point-to-ellipsoid Newton
    iteration, same start and 64 steps as OpenSim); the two are blended by the
    direction cosine ``μ`` (pure fan for ``μ ≤ 0.7073``, pure Frans for ``μ ≥ 0.9``,
-   Frans faded out near the chord ends).
+   Frans faded out near the chord ends); where Frans' point alone decides, the fan
+   is not computed.
 4. Quadrant: if ``c1`` is on the inactive side its coordinate is mirrored,
    pulled toward the symmetry plane by the fan weight and re-projected.
 5. Tangent points: OpenSim solves "on the ellipsoid, in the plane, tangent
@@ -67,6 +68,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .geometry import QUADRANTS, _safe_norm, _safe_sqrt, _safe_unit
+from .loops import batch_all
 
 TWO_PI = 2.0 * jnp.pi
 MU_BLEND_MIN = 0.7073          # OpenSim: pure fan below this direction cosine
@@ -242,7 +244,26 @@ def _plane_point(A, r1, r2, p1p2):
                   jnp.where(t_b < SV_BOUNDARY_BLEND, t_b / SV_BOUNDARY_BLEND,
                             jnp.where(t_b > 1.0 - SV_BOUNDARY_BLEND, (1.0 - t_b) / SV_BOUNDARY_BLEND, 1.0)))
     mu_b = jnp.where((mu_b > MU_BLEND_MIN) & (s < 1.0), MU_BLEND_MIN + s * (mu_b - MU_BLEND_MIN), mu_b)
-    # fan: mean direction from chord samples to their closest surface points
+    frans_only = mu_b >= MU_BLEND_MAX
+    w = (mu_b - MU_BLEND_MIN) / (MU_BLEND_MAX - MU_BLEND_MIN)
+
+    def with_fan(_):
+        c_fan = _fan_point(A, r1, r12)
+        c_blend = _closest_ellipsoid(A, w * c_frans + (1.0 - w) * c_fan)[0]
+        fan_only = mu_b <= MU_BLEND_MIN
+        c1 = jnp.where(fan_only, c_fan, jnp.where(frans_only, c_frans, c_blend))
+        return c1, jnp.where(fan_only, 1.0, jnp.where(frans_only, -jnp.inf, 1.0 - w))
+
+    # The fan (298 Newton solves) is ~40 % of a one-ellipsoid path; where Frans' point alone decides (μ ≥ 0.9) it is
+    # skipped: a real branch on one state, under vmap only when every element of the batch is Frans-only
+    # (loops.batch_all). Both branches give the same c1 and derivative there (the where above picks c_frans).
+    return jax.lax.cond(batch_all(jax.lax.stop_gradient(frans_only)),
+                        lambda _: (c_frans, jnp.full((), -jnp.inf, c_frans.dtype)), with_fan, None)
+
+
+def _fan_point(A, r1, r12):
+    """OpenSim's fan point: the closest surface point to the chord midpoint moved along the mean direction from
+    298 chord samples to their closest surface points (scaled units)."""
     tt = jnp.arange(1, NUM_FAN_SAMPLES - 1, dtype=jnp.float64) / NUM_FAN_SAMPLES
     sv = r1[None, :] + tt[:, None] * r12[None, :]
     cs, conv = jax.vmap(_closest_ellipsoid, (None, 0))(A, sv)
@@ -253,14 +274,7 @@ def _plane_point(A, r1, r2, p1p2):
     cs = jnp.where((last >= 0)[:, None], cs[jnp.maximum(last, 0)], c_prev0)
     blades = jax.vmap(lambda d: _safe_unit(d, jnp.zeros(3)))(cs - sv)
     v = _safe_unit(jnp.sum(blades, 0), jnp.array([1.0, 0.0, 0.0]))
-    c_fan = _closest_ellipsoid(A, r1 + 0.5 * r12 + v)[0]
-    w = (mu_b - MU_BLEND_MIN) / (MU_BLEND_MAX - MU_BLEND_MIN)
-    c_blend = _closest_ellipsoid(A, w * c_frans + (1.0 - w) * c_fan)[0]
-    fan_only = mu_b <= MU_BLEND_MIN
-    frans_only = mu_b >= MU_BLEND_MAX
-    c1 = jnp.where(fan_only, c_fan, jnp.where(frans_only, c_frans, c_blend))
-    fw = jnp.where(fan_only, 1.0, jnp.where(frans_only, -jnp.inf, 1.0 - w))
-    return c1, fw
+    return _closest_ellipsoid(A, r1 + 0.5 * r12 + v)[0]
 
 
 def _flip_to_quadrant(A, c1, fw, axis, sign):
