@@ -65,6 +65,9 @@ CHILD = textwrap.dedent("""
                          muscle_mass="physiological" if case.endswith("phys") else None)
         Q = jnp.asarray(rng.uniform(np.asarray(m.q_lower), np.asarray(m.q_upper), (32, m.nq)))
     per = 1
+    if case in ("arm_rk4", "arm_batch", "arm_grad"):
+        arm = mx.models.arm(inertial=False)
+        q0 = jnp.asarray(np.clip(np.asarray(arm.q_default) + 0.1, np.asarray(arm.q_lower), np.asarray(arm.q_upper)))
     if case == "lma":
         f, per = (lambda: mx.lengths_and_moment_arms(m, Q)), 32
     elif case == "M_phys":
@@ -73,8 +76,6 @@ CHILD = textwrap.dedent("""
         qd = jnp.asarray(rng.normal(size=m.nq))
         f = lambda: mx.forward_dynamics(m, Q[0], qd, jnp.zeros(m.nq))
     elif case == "arm_rk4":
-        arm = mx.models.arm(inertial=False)
-        q0 = jnp.asarray(np.clip(np.asarray(arm.q_default) + 0.1, np.asarray(arm.q_lower), np.asarray(arm.q_upper)))
         s0 = mx.State(q0, jnp.zeros(arm.nq))
         sim = jax.jit(lambda mm, s: mx.simulate(mm, s, None, dt=1e-4, n_steps=2000, integrator="rk4").q[-1])
         f, per = (lambda: sim(arm, s0)), 2000
@@ -94,20 +95,16 @@ CHILD = textwrap.dedent("""
         s0 = mx.initial_state(m)
         u = 0.05 * jnp.ones(m.n_actuators)
         f, per = (lambda: mx.simulate(m, s0, dt=1e-3, n_steps=200, controls=u, integrator="rk4").q), 200
-    elif case in ("arm_batch", "arm_grad"):
-        arm = mx.models.arm(inertial=False)
-        q0 = jnp.asarray(np.clip(np.asarray(arm.q_default) + 0.1, np.asarray(arm.q_lower), np.asarray(arm.q_upper)))
-        if case == "arm_batch":
-            Q0 = q0 + 0.2 * jnp.asarray(rng.uniform(-1.0, 1.0, (64, arm.nq)))
-            s0 = mx.State(Q0, jnp.zeros_like(Q0))
-            f, per = (lambda: mx.simulate_batch(arm, s0, None, dt=1e-3, n_steps=500, outputs=False).q[:, -1]), 64 * 500
-
-        else:
-            def loss(q, tau):
-                tr = mx.simulate(arm, mx.State(q, jnp.zeros(arm.nq)), tau, dt=1e-3, n_steps=500, outputs=False)
-                return jnp.sum(tr.q[-1] ** 2) + jnp.sum(tr.qd[-1] ** 2)
-            g = jax.jit(jax.grad(loss, (0, 1)))
-            f, per = (lambda: g(q0, jnp.full(arm.nq, 0.1))), 500
+    elif case == "arm_batch":
+        Q0 = q0 + 0.2 * jnp.asarray(rng.uniform(-1.0, 1.0, (64, arm.nq)))
+        s0 = mx.State(Q0, jnp.zeros_like(Q0))
+        f, per = (lambda: mx.simulate_batch(arm, s0, None, dt=1e-3, n_steps=500, outputs=False).q[:, -1]), 64 * 500
+    elif case == "arm_grad":
+        def loss(q, tau):
+            tr = mx.simulate(arm, mx.State(q, jnp.zeros(arm.nq)), tau, dt=1e-3, n_steps=500, outputs=False)
+            return jnp.sum(tr.q[-1] ** 2) + jnp.sum(tr.qd[-1] ** 2)
+        g = jax.jit(jax.grad(loss, (0, 1)))
+        f, per = (lambda: g(q0, jnp.full(arm.nq, 0.1))), 500
     t0 = time.perf_counter(); out = jax.block_until_ready(f()); first = time.perf_counter() - t0
     leaves = [np.asarray(x, float).ravel() for x in jax.tree_util.tree_leaves(out)]
     print(json.dumps({"compile_s": compile_s[0], "first_s": first, "run_us": best(f) / per * 1e6,

@@ -107,21 +107,29 @@ def test_closest_point_converges_where_opensim_stops():
     assert 0 < moved.sum() < len(t)
 
 
+def _plane_point_rows(seed, n, along_x=0):
+    """(n, 12) rows (A, r1, r2, p1 − p2) for ``E._plane_point``, OpenSim's scaled units: chords through a random
+    ellipsoid with both ends just inside; the first ``along_x`` rows run nearly along x (Frans' point decides)."""
+    rng = np.random.default_rng(seed)
+    A = rng.uniform(0.6, 1.5, (n, 3))
+    A *= 3.0 / A.sum(1, keepdims=True)
+    u1 = rng.normal(size=(n, 3))
+    if along_x:
+        u1[:along_x] = np.array([-1.0, 0.0, 0.0]) + 0.05 * rng.normal(size=(along_x, 3))
+    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
+    u2 = -u1 + np.where(np.arange(n)[:, None] < along_x, 0.02, 0.6) * rng.normal(size=(n, 3))
+    u2 /= np.linalg.norm(u2, axis=1, keepdims=True)
+    r1, r2 = u1 * A * 0.999, u2 * A * 0.999
+    return jnp.asarray(np.concatenate([A, r1, r2, (r1 - r2) * rng.uniform(1.2, 2.0, (n, 1))], 1))
+
+
 def test_plane_point_implicit_derivative_matches_iteration_and_differences():
     """The fan (298 closest points, each by the implicit-function rule) and the Frans / fan blend of OpenSim's
     plane point c1: IFT-based autodiff equals autodiff through the fixed-count Newton steps (1e-9, measured
     3e-10) and 4th-order differences where those are smooth at their step (1e-9, measured 2e-10; the blend
     has kinks, where differences straddling one disagree with themselves)."""
-    rng = np.random.default_rng(2)
     n = 120
-    A = rng.uniform(0.6, 1.5, (n, 3))
-    A *= 3.0 / A.sum(1, keepdims=True)                 # OpenSim's scaled units
-    u1 = rng.normal(size=(n, 3))
-    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
-    u2 = -u1 + 0.6 * rng.normal(size=(n, 3))
-    u2 /= np.linalg.norm(u2, axis=1, keepdims=True)
-    r1, r2 = u1 * A * 0.999, u2 * A * 0.999             # chord ends just inside
-    X = jnp.asarray(np.concatenate([A, r1, r2, (r1 - r2) * rng.uniform(1.2, 2.0, (n, 1))], 1))
+    X = _plane_point_rows(2, n)
     c1 = lambda x: E._plane_point(x[:3], x[3:6], x[6:9], x[9:])[0]  # noqa: E731
     J = np.asarray(jax.jit(jax.vmap(jax.jacfwd(c1)))(X))
     with mock.patch.object(E, "_eberly_root", E._eberly_root_fixed):
@@ -142,17 +150,9 @@ def test_plane_point_skips_the_fan_only_where_frans_decides():
     branch changes nothing: per row, c1, the fan weight and the Jacobian equal those with the fan forced
     (the branch predicate patched to false), and a batch mixing both kinds of rows (all through the fan
     branch) gives the rows' c1 to rounding."""
-    rng = np.random.default_rng(7)
     n = 24
-    A = rng.uniform(0.6, 1.5, (n, 3))
-    A *= 3.0 / A.sum(1, keepdims=True)
-    u1 = rng.normal(size=(n, 3))
-    u1[: n // 2] = np.array([-1.0, 0.0, 0.0]) + 0.05 * rng.normal(size=(n // 2, 3))   # nearly along x: Frans
-    u1 /= np.linalg.norm(u1, axis=1, keepdims=True)
-    u2 = -u1 + np.where(np.arange(n)[:, None] < n // 2, 0.02, 0.6) * rng.normal(size=(n, 3))
-    u2 /= np.linalg.norm(u2, axis=1, keepdims=True)
-    r1, r2 = u1 * A * 0.999, u2 * A * 0.999
-    X = jnp.asarray(np.concatenate([A, r1, r2, (r1 - r2) * rng.uniform(1.2, 2.0, (n, 1))], 1))
+    X = _plane_point_rows(7, n, along_x=n // 2)
+
     def per_row():
         # new functions each time, so that no trace from before a patch is reused
         f = lambda x: E._plane_point(x[:3], x[3:6], x[6:9], x[9:])  # noqa: E731
