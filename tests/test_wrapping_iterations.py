@@ -8,6 +8,10 @@ the frozen copy ``benchmarks/wrap_legacy``).
 from __future__ import annotations
 
 import contextlib
+import os
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 from unittest import mock
 
@@ -263,6 +267,61 @@ def test_until_done_skips_finished_iterations_under_vmap_and_differentiates():
         a = jax.jit(jax.vmap(make(f)))(xs, ns)
         b = jnp.stack([make(ref)(x, int(n)) for x, n in zip(xs, ns)])
         np.testing.assert_allclose(a, b, rtol=1e-14, atol=0)
+
+
+def test_path_order_is_a_stable_argsort():
+    """The passes order the nodes by counting comparisons (no ``sort``): the same order and rank as a stable
+    argsort of the keys of present nodes, absent ones (key ∞) after them in index order, ties included."""
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 7, 11, 19):
+        for _ in range(20):
+            key = rng.integers(0, 5, n).astype(float) + rng.choice([0.0, 1 / 3, 2 / 3], n)   # ties are common
+            present = rng.random(n) < 0.7
+            st = MP._PathState(pos=None, key=jnp.asarray(key), present=jnp.asarray(present), arc=None, paths=(),
+                               seen=None, pos_seen=None, ends=None, built=None)
+            order, rank = jax.jit(MP._sorted)(st)
+            want = np.argsort(np.where(present, key, np.inf), kind="stable")
+            np.testing.assert_array_equal(order, want)
+            np.testing.assert_array_equal(rank, np.argsort(want, kind="stable"))
+
+
+HOIST_SCRIPT = textwrap.dedent("""
+    import jax, jax.numpy as jnp, numpy as np
+    import musculax
+    from musculax.wrapping.geometry import midpoint_fractions
+    from musculax.wrapping.muscle_path import wrapped_geometry
+    kinds, quads, P = ("cylinder", "ellipsoid", "cylinder"), ("all", None, None), 5     # TRIlong's wraps
+    W = len(kinds)
+    rng = np.random.default_rng(0)
+    Y, T = jnp.asarray(rng.normal(size=(P + 4 * W, 3))), jnp.asarray(rng.normal(size=(2, P + 4 * W, 3)))
+    rest = (jnp.ones(P, bool), jnp.ones((W, P), bool), jnp.full((W, 3), 0.03), jnp.arange(W), midpoint_fractions(3))
+    qi = np.array([[0, 1]] * W)                 # the traced quadrants' (axis, sign)
+
+    def dL(Y, T, *a):                           # J_Lq's forward mode: one jvp per coordinate (values included)
+        return jax.vmap(lambda t: jax.jvp(lambda y: wrapped_geometry(kinds, quads, "opensim", y, *a, 20, qi)[0],
+                                          (Y,), (t,)))(T)
+
+    text = jax.jit(dL).lower(Y, T, *rest).compile().as_text()
+    print(text.count(" while("), text.count('xla_cpu_small_call="true"'))
+""")
+
+
+def test_several_wrap_passes_can_run_as_one_compiled_loop():
+    """With the long-run threshold (cache.XLA_CPU_LONG_RUNS) every while loop of a several-wrap muscle's J_Lq
+    (TRIlong's wraps, a 2-DOF model's two tangent directions), the pass loop included, is one compiled
+    function (XLA:CPU's small-while-loop hoisting): the passes hold nothing XLA keeps out of such a function
+    (a ``sort``, a ``dot``; found by this test with a dot put back). Without it the opt-in does nothing for
+    several-wrap muscles (docs/BENCHMARKS.md: arm26's muscle-driven RK4 step 1.5x). In a child process, as
+    XLA reads its flags once."""
+    low, high = musculax.cache.XLA_DEFAULTS_JAXLIB
+    if not low <= musculax.cache._jaxlib_version() < high:
+        pytest.skip("the XLA:CPU options are measured on jaxlib 0.10 only (cache.XLA_DEFAULTS_JAXLIB)")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
+    out = subprocess.run([sys.executable, "-c", HOIST_SCRIPT], capture_output=True, text=True, check=True,
+                         env=dict(env, XLA_FLAGS=musculax.cache.XLA_CPU_LONG_RUNS)).stdout.split()
+    loops_at_all, hoisted = int(out[-2]), int(out[-1])
+    assert loops_at_all >= 5                                # passes, slides, ellipsoid iterations
+    assert hoisted == loops_at_all
 
 
 # ------------------------------------------------------------ traced quadrants

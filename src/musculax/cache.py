@@ -40,6 +40,13 @@ import jax
 #: Outputs agree to rounding.
 XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
                     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=100000")
+#: For long runs on one state, opt in with ``XLA_FLAGS="…"`` set to this before ``import musculax``
+#: (the other default is still added). At 1 MB the several-wrap passes fit too (one pass of arm26's
+#: TRIlong with its J_Lq is over 100 kB), so on one state OpenSim's whole wrapping iteration runs as one
+#: compiled function: arm26's muscle-driven RK4 step 1.5x faster, its ``mass_matrix`` and
+#: ``forward_dynamics`` with physiological muscle mass 1.25x and 1.33x, but those programs compile
+#: 1.5x, 2.6x and 1.35x slower (docs/BENCHMARKS.md), so it is not the default.
+XLA_CPU_LONG_RUNS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000"
 #: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
 #: know, so another version gets XLA's own defaults until the flags are checked there.
 XLA_DEFAULTS_JAXLIB = ((0, 10), (0, 11))

@@ -117,6 +117,13 @@ def force_line_length(lines: ForceLines, Y, speed: bool = False):
     return jnp.sum((lines.u_speed if speed else lines.u) * (nodes[lines.b] - nodes[lines.a]))
 
 
+def _times(X, R):
+    """``X @ R`` for (…, 3) rows and a (3, 3) ``R``, as a multiply and a sum: XLA:CPU will not run a while
+    loop holding a ``dot`` as one compiled function (its small-while-loop hoisting), and the several-wrap
+    passes rotate into each wrap's frame once per wrap and pass."""
+    return jnp.sum(X[..., :, None] * R, axis=-2)
+
+
 def _unit(d, ok):
     """Unit vectors of ``d`` (…, 3) where ``ok``, else (and for zero-length ``d``) 0 (batched; ``_safe_unit``
     takes one vector)."""
@@ -162,8 +169,18 @@ def _read_pos(st, stale):
 
 
 def _sorted(st):
-    order = jnp.argsort(jnp.where(st.present, st.key, jnp.inf))
-    rank = jnp.zeros_like(order).at[order].set(jnp.arange(order.shape[0]))
+    """``(order, rank)`` of the nodes along the path: present ones by key, absent ones after them, ties by
+    index (``jnp.argsort``'s stable order, and its inverse).
+
+    Counted from the (N, N) comparisons rather than sorted: XLA:CPU will not run a while loop holding a
+    ``sort`` as one compiled function (its small-while-loop hoisting), and the several-wrap passes call
+    this once per wrap and pass. N is a few path points plus two per wrap.
+    """
+    k = jnp.where(st.present, st.key, jnp.inf)
+    i = jnp.arange(k.shape[0])
+    before = (k[None, :] < k[:, None]) | ((k[None, :] == k[:, None]) & (i[None, :] < i[:, None]))
+    rank = jnp.sum(before, axis=1, dtype=i.dtype)
+    order = jnp.argmax(rank[None, :] == i[:, None], axis=1).astype(i.dtype)
     return order, rank
 
 
@@ -246,7 +263,7 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
     same_obj = both_wrap & (sid[jnp.maximum(own[:-1], 0)] == sid[jnp.maximum(own[1:], 0)])
     seg_ok = has & (k >= rank[first]) & (k < rank[last]) & pres[:-1] & pres[1:] & ~same_obj
     o, Rs = frames[w]
-    S = (sp - o) @ Rs
+    S = _times(sp - o, Rs)
     qint = None if qints is None else qints[w]
 
     nd = jax.lax.stop_gradient      # the choice is integer: its inputs carry no derivative
@@ -258,7 +275,8 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         # length change of wrapping segment kk by surface path ``path``, as OpenSim measures it
         a, b = rp[kk], rp[kk + 1]
         if stale:
-            return _safe_norm(ow + path.t1 @ Rw.T - a) + path.arc + _safe_norm(b - (ow + path.t2 @ Rw.T)) - _safe_norm(b - a)
+            return (_safe_norm(ow + _times(path.t1, Rw.T) - a) + path.arc + _safe_norm(b - (ow + _times(path.t2, Rw.T)))
+                    - _safe_norm(b - a))
         return path.length - _safe_norm(b - a)
 
     c, wraps = _choose(kinds[w], quads[w], nd(qint), method, len(kinds) == 1, nd(S), seg_ok, nd(dims[w]), change_of)
@@ -273,7 +291,7 @@ def _wrap_slot(kinds, quads, qints, method, dims, arc_segments, frames, in_range
         lambda: surface_path(kinds[w], quads[w], method, ends[0], ends[1], dims[w], arc_segments, len(kinds) == 1,
                              qint)[0])
     ka, kb = skey[c], skey[c + 1]
-    t1, t2 = o + Rs @ pc.t1, o + Rs @ pc.t2
+    t1, t2 = o + _times(pc.t1, Rs.T), o + _times(pc.t2, Rs.T)
     inf = jnp.inf
     return _PathState(
         pos=st.pos.at[n1].set(t1).at[n2].set(t2),
@@ -317,7 +335,10 @@ def wrapped_geometry(kinds, quads, method, Y, mask, in_range, dims, sid, alpha, 
     (OpenSim stops at a 0.5 mm change, and its cached reads make the stopped length path-dependent), so
     the result is OpenSim's stopped one and its exact derivative is the one through the passes taken,
     which this gives in every mode (forward, reverse, nested); the implicit-function theorem is used
-    inside (the ellipsoid's closest points), where an equation is solved.
+    inside (the ellipsoid's closest points), where an equation is solved. The passes hold no ``sort`` and
+    no ``dot`` (:func:`_sorted`, :func:`_times`), so on one state XLA:CPU can run the pass loop, with every
+    loop inside it, as one compiled function: with the opt-in :data:`..cache.XLA_CPU_LONG_RUNS` (one pass of
+    a muscle like TRIlong is over the default threshold).
 
     Args:
       kinds, quads, method: static surface variant per wrap slot (W = len(kinds)); a quadrant None takes
