@@ -92,3 +92,24 @@ def test_absent_code_is_not_traced():
     assert fd(coupled) > fd(skeleton)
     np.testing.assert_allclose(mx.forward_dynamics(coupled, q, qd, q), mx.forward_dynamics(skeleton, q, qd, q), rtol=1e-14)
     assert arm.inertial == ()
+
+
+def test_wrapped_paths_batch_one_state_at_a_time():
+    """A model with exact-mode wraps runs batches of its path functions one state per loop step on a CPU
+    (kinematics.one_state_at_a_time): the same values as the vmapped batch, to rounding (the two compile to
+    different kernels; 1e-13 relative), for any leading shape. A model without wraps keeps vmapped chunks."""
+    from musculax.kinematics import _batch, one_state_at_a_time
+
+    model = mx.models.wrap_arm("cylinder", method="opensim", via=True)
+    assert one_state_at_a_time(model) and not one_state_at_a_time(mx.models.arm())
+    q = jnp.asarray(np.random.default_rng(5).uniform(-1.0, 1.5, (3, 4, model.nq)))
+    L, r = mx.lengths_and_moment_arms(model, q)
+    one = lambda qq: mx.lengths_and_moment_arms(model, qq)   # noqa: E731  (unbatched call)
+    Lv, rv = jax.jit(jax.vmap(jax.vmap(one)))(q)
+    assert L.shape == (3, 4, model.n_muscles) and r.shape == (3, 4, model.n_muscles, model.nq)
+    assert rel_err(L, Lv) < 1e-13 and rel_err(r, rv) < 1e-13
+    assert rel_err(mx.muscle_lengths(model, q), Lv) < 1e-13
+    assert rel_err(mx.length_jacobian(model, q), -rv) < 1e-13
+    # the loop really is one state per step: a traced call of the batch holds a scan over its 12 states
+    jaxpr = jax.make_jaxpr(lambda qq: _batch(one, qq, model=model, per_state=True))(q.reshape(-1, model.nq))
+    assert any(e.primitive.name == "scan" and e.params["length"] == 12 for e in jaxpr.jaxpr.eqns)

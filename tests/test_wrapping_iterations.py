@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import musculax  # noqa: F401  (float64)
+import musculax  # (float64; its cache module below)
 from musculax.wrapping import ellipsoid as E
 from musculax.wrapping import geometry as G
 from musculax.wrapping import loops

@@ -234,17 +234,29 @@ def chunk_size(model, n):
     return int(min(c, max(1, n)))
 
 
-def _batch(fn, *args, model=None):
+def one_state_at_a_time(model) -> bool:
+    """Whether batches of ``model``'s muscle paths run one state per loop step on a CPU: where it has
+    exact-mode wraps. OpenSim's wrapping iterations stop early on one state; under ``vmap`` every loop
+    runs as long as the batch's slowest element and its kernels carry the batch, so per state the loop is
+    faster and compiles faster (lengths and moment arms, two runs: arm26 over 32 states 1.4–1.8×,
+    Rajagopal2016 over 64 1.0–1.1×; docs/BENCHMARKS.md)."""
+    return any(mode == "exact" for _, _, mode, _ in model.wrap_groups)
+
+
+def _batch(fn, *args, model=None, per_state=False):
     """Apply ``fn`` of unbatched (nq,) arrays over any leading dimensions (in cache-sized chunks when
-    ``model`` is given and the batch is large)."""
+    ``model`` is given and the batch is large; one state per loop step with ``per_state`` on a CPU,
+    :func:`one_state_at_a_time`)."""
     lead = jnp.shape(args[0])[:-1]
     if not lead:
         return fn(*args)
     flat = [jnp.reshape(a, (-1, jnp.shape(a)[-1])) for a in args]
     n = flat[0].shape[0]
-    c = chunk_size(model, n) if model is not None else n
+    c = 1 if per_state and jax.default_backend() == "cpu" else chunk_size(model, n) if model is not None else n
     if c >= n:
         out = jax.vmap(fn)(*flat)
+    elif c == 1:
+        out = jax.lax.map(lambda xs: fn(*xs), tuple(flat))
     else:  # pad to whole chunks by repeating the last state; the padding is dropped below
         m = -(-n // c) * c
         flat = [jnp.concatenate([a, jnp.repeat(a[-1:], m - n, 0)]) if m > n else a for a in flat]

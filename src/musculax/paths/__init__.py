@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import spatial
 from ..joints.functions import evaluate_univariate, take_rows
-from ..kinematics import Kinematics, _batch, forward_kinematics, kinematics_position
+from ..kinematics import Kinematics, _batch, forward_kinematics, kinematics_position, one_state_at_a_time
 from .points import PointSet, body_points
 from .straight import straight_mass_points
 from .viapoints import autodiff_mass_points, closed_form_points, viapoint_mass_points
@@ -446,7 +446,8 @@ def muscle_lengths_and_segments(model, q):
 @model_function
 def muscle_lengths(model, q):
     """Path lengths of all muscles, (…, nm) m. Accepts leading batch dimensions."""
-    return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q, model=model)
+    return _batch(lambda qq: path_lengths(model, kinematics_position(model, qq), jacobian=False)[0], q, model=model,
+                  per_state=one_state_at_a_time(model))
 
 
 def _lengths_and_jacobian(model, q):
@@ -459,7 +460,7 @@ def length_jacobian(model, q):
     """``J_Lq`` (…, nm, nq): ``∂L/∂q``, except for wrapped muscles of a model with ``wrap_forces="opensim"``
     (OpenSim's force lines, whose ``−J_Lq`` is OpenSim's ``computeMomentArm``). ``L̇ = J_Lq q̇`` and the
     muscles' generalized force ``−J_Lqᵀ T`` both use it."""
-    return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q, model=model)
+    return _batch(lambda qq: _lengths_and_jacobian(model, qq)[1], q, model=model, per_state=one_state_at_a_time(model))
 
 
 @model_function
@@ -478,7 +479,7 @@ def lengths_and_moment_arms(model, q):
         L, JL = _lengths_and_jacobian(model, qq)
         return L, -JL
 
-    return _batch(one, q, model=model)
+    return _batch(one, q, model=model, per_state=one_state_at_a_time(model))
 
 
 # ------------------------------------------------------------------ mass points
