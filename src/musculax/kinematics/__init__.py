@@ -238,8 +238,8 @@ def one_state_at_a_time(model) -> bool:
     """Whether batches of ``model``'s muscle paths run one state per loop step on a CPU: where it has
     exact-mode wraps. OpenSim's wrapping iterations stop early on one state; under ``vmap`` every loop
     runs as long as the batch's slowest element and its kernels carry the batch, so per state the loop is
-    faster and compiles faster (lengths and moment arms, two runs: arm26 over 32 states 1.4–1.8×,
-    Rajagopal2016 over 64 1.0–1.1×; docs/BENCHMARKS.md)."""
+    faster and compiles faster (lengths and moment arms, two runs: arm26 over 32 states 1.5–1.8×,
+    Rajagopal2016 over 64 1.1–1.2×; docs/BENCHMARKS.md)."""
     return any(mode == "exact" for _, _, mode, _ in model.wrap_groups)
 
 
