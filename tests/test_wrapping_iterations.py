@@ -312,10 +312,8 @@ def test_several_wrap_passes_can_run_as_one_compiled_loop():
     function (XLA:CPU's small-while-loop hoisting): the passes hold nothing XLA keeps out of such a function
     (a ``sort``, a ``dot``; found by this test with a dot put back). Without it the opt-in does nothing for
     several-wrap muscles (docs/BENCHMARKS.md: arm26's muscle-driven RK4 step 1.5x). In a child process, as
-    XLA reads its flags once."""
-    low, high = musculax.cache.XLA_DEFAULTS_JAXLIB
-    if not low <= musculax.cache._jaxlib_version() < high:
-        pytest.skip("the XLA:CPU options are measured on jaxlib 0.10 only (cache.XLA_DEFAULTS_JAXLIB)")
+    XLA reads its flags once. Run on any jaxlib: the flag is XLA's own, and where a later XLA stops honouring
+    it this fails, which is the signal to measure the opt-in again."""
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
     out = subprocess.run([sys.executable, "-c", HOIST_SCRIPT], capture_output=True, text=True, check=True,
                          env=dict(env, XLA_FLAGS=musculax.cache.XLA_CPU_LONG_RUNS)).stdout.split()
