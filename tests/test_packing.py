@@ -20,17 +20,45 @@ def _arm():
 
 def test_packed_calls_equal_plain_jit_bitwise():
     model = _arm()
+    bufs, layout = packing.pack(model)
     q, qd, tau = jnp.array([0.4, 0.8]), jnp.array([1.0, -2.0]), jnp.array([0.3, -0.1])
     for fn, args in [(mx.forward_dynamics, (q, qd, tau)), (mx.lengths_and_moment_arms, (q,))]:
-        a, b = fn(model, *args), fn.plain(model, *args)
+        a, b = fn.packed(bufs, layout, *args), fn.plain(model, *args)
         for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # batched states and a model traced by the caller's jit take the same numbers
     qb = jnp.stack([q, q + 0.1])
-    np.testing.assert_array_equal(np.asarray(mx.forward_dynamics(model, qb, qb, qb)[1]),
+    np.testing.assert_array_equal(np.asarray(mx.forward_dynamics.packed(bufs, layout, qb, qb, qb)[1]),
                                   np.asarray(mx.forward_dynamics.plain(model, q + 0.1, q + 0.1, q + 0.1)))
     traced = jax.jit(lambda m: mx.forward_dynamics(m, q, qd, tau))(model)
     np.testing.assert_array_equal(np.asarray(traced), np.asarray(mx.forward_dynamics.plain(model, q, qd, tau)))
+
+
+def test_one_state_calls_run_as_a_one_trip_loop_with_the_same_numbers_and_derivatives():
+    """A public call on one concrete state runs as a loop of one trip (packing._one_trip), which XLA:CPU
+    compiles as one function: the plain program's numbers to rounding (1e-13 relative: inside that
+    function the small dots are inlined loops, not library calls, so sums may round differently), for
+    every output of a tuple-valued function too. Traced arguments (the caller's grad) take the loop-free
+    program, so reverse-mode derivatives are those of the plain function, bit for bit."""
+    model = _arm()
+    q, qd, tau = jnp.array([0.4, 0.8]), jnp.array([1.0, -2.0]), jnp.array([0.3, -0.1])
+    for fn, args in [(mx.forward_dynamics, (q, qd, tau)), (mx.lengths_and_moment_arms, (q,)),
+                     (mx.mass_matrix, (jnp.stack([q, q + 0.1]),))]:
+        a, b = fn(model, *args), fn.plain(model, *args)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+            assert x.shape == y.shape and x.dtype == y.dtype
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(y))))
+    if mx.cache.xla_defaults_applied and jax.default_backend() == "cpu":
+        text = mx.forward_dynamics.looped.lower(*packing.pack(model), packing._ONE, q, qd, tau).compile().as_text()
+        assert " while(" in text and 'xla_cpu_small_call="true"' in text
+    loss = lambda qq: jnp.sum(mx.forward_dynamics(model, qq, qd, tau) ** 2)  # noqa: E731
+    plain = lambda qq: jnp.sum(mx.forward_dynamics.plain(model, qq, qd, tau) ** 2)  # noqa: E731
+    np.testing.assert_array_equal(np.asarray(jax.grad(loss)(q)), np.asarray(jax.grad(plain)(q)))
+    np.testing.assert_array_equal(np.asarray(jax.jacfwd(loss)(q)), np.asarray(jax.jacfwd(plain)(q)))
+    # a batch above ONE_TRIP_BYTES is the loop-free program itself
+    big = jnp.tile(q, (packing.ONE_TRIP_BYTES // 16 + 1, 1))
+    text = mx.mass_matrix.looped.lower(*packing.pack(model), packing._ONE, big).compile().as_text()
+    assert text.count(" while(") == mx.mass_matrix.packed.lower(*packing.pack(model), big).compile().as_text().count(" while(")
 
 
 def test_derivatives_with_respect_to_model_arrays_are_unchanged():
@@ -49,10 +77,10 @@ def test_one_program_per_structure_and_the_cache_follows_the_model():
     a = _arm()
     q = jnp.array([0.2, 0.5])
     mx.mass_matrix(a, q)
-    n = mx.mass_matrix.packed._cache_size()
+    n = mx.mass_matrix.looped._cache_size()
     b = a.with_muscle_mass(2.0 * np.asarray(a.muscle_mass))    # same structure, other values
     Ma, Mb = mx.mass_matrix(a, q), mx.mass_matrix(b, q)
-    assert mx.mass_matrix.packed._cache_size() == n               # no new compile
+    assert mx.mass_matrix.looped._cache_size() == n               # no new compile
     assert not np.allclose(np.asarray(Ma), np.asarray(Mb))        # and b's own numbers, not a's
     np.testing.assert_array_equal(np.asarray(Mb), np.asarray(mx.mass_matrix.plain(b, q)))
     key = id(b)

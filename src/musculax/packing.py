@@ -9,6 +9,13 @@ static offsets. Programs are still compiled once per model *structure* (the offs
 tree are the static key), not per model. A model whose leaves are tracers (inside a user's
 ``jit``, ``grad`` or ``vmap`` over parameters) goes through the plain jitted function unchanged, so
 derivatives with respect to model arrays are exactly what they were.
+
+A call on one concrete state also runs its program as the body of a loop of one trip whose count XLA
+cannot see (:func:`_one_trip`). XLA:CPU otherwise executes a program kernel by kernel, through a
+concurrent executor whenever a buffer exceeds 512 bytes (the packed model always does), at a few
+microseconds per kernel; a small loop body it compiles as one function instead
+(``xla_cpu_small_while_loop_byte_threshold``, raised by :mod:`musculax.cache`). arm26's massless
+``forward_dynamics`` call: ~50 -> ~17 µs (docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from . import cache
 
 
 class Layout(NamedTuple):
@@ -71,6 +80,40 @@ def unpack(bufs, layout: Layout):
     return jax.tree_util.tree_unflatten(layout.treedef, leaves)
 
 
+#: a call whose array arguments (the model's packed buffers aside) total at most this many bytes is one
+#: state, or a few: it runs as a loop of one trip (:func:`_one_trip`); larger batches run as they are
+ONE_TRIP_BYTES = 4096
+
+
+def _one_trip_wanted(args) -> bool:
+    """Whether a traced program on ``args`` should run as a one-trip loop: on a CPU whose small-loop
+    threshold musculax raised, for small arguments (static: shapes only)."""
+    if not cache.xla_defaults_applied or jax.default_backend() != "cpu":
+        return False
+    return sum(np.dtype(x.dtype).itemsize * int(np.prod(np.shape(x), dtype=np.int64))
+               for x in jax.tree_util.tree_leaves(args)) <= ONE_TRIP_BYTES
+
+
+def _one_trip(f, n, operands):
+    """``f(*operands)`` as the body of a while loop run ``n`` times (``n`` a traced 1).
+
+    The operands pass through an optimisation barrier together with the loop counter, so XLA can
+    neither hoist the body out of the loop as invariant nor remove the loop (its trip count is data).
+    ``f`` is a jitted function, so its trace is made once and reused for the output shapes."""
+    out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(f, *operands))
+
+    def body(carry):
+        i, ops, _ = carry
+        ops, _ = jax.lax.optimization_barrier((ops, i))
+        return i + 1, ops, f(*ops)
+
+    return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), jnp.int32), operands, out))[2]
+
+
+#: the trip count passed to the one-trip programs (a device array made once)
+_ONE = None
+
+
 def model_function(fn=None, *, static_argnames=()):
     """``jax.jit`` for a function ``fn(model, *args, **static)`` whose concrete models are passed packed.
 
@@ -86,12 +129,25 @@ def model_function(fn=None, *, static_argnames=()):
     def packed(bufs, layout, *args, **kw):
         return fn(unpack(bufs, layout), *args, **kw)
 
+    @functools.partial(jax.jit, static_argnames=("layout",) + static_argnames)
+    def looped(bufs, layout, n, *args, **kw):
+        if not _one_trip_wanted(args):
+            return fn(unpack(bufs, layout), *args, **kw)
+        return _one_trip(lambda b, a: plain(unpack(b, layout), *a, **kw), n, (bufs, args))
+
     @functools.wraps(fn)
     def call(model, *args, **kw):
+        global _ONE
         p = pack(model)
         if p is None:
             return plain(model, *args, **kw)
-        return packed(p[0], p[1], *args, **kw)
+        # reverse-mode derivatives cannot pass a while loop: traced arguments take the loop-free program
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
+            return packed(p[0], p[1], *args, **kw)
+        if _ONE is None:
+            with jax.ensure_compile_time_eval():
+                _ONE = jnp.ones((), jnp.int32)
+        return looped(p[0], p[1], _ONE, *args, **kw)
 
-    call.plain, call.packed = plain, packed
+    call.plain, call.packed, call.looped = plain, packed, looped
     return call
