@@ -192,6 +192,17 @@ def test_inactive_point_is_padding(model, results):
     assert np.all(mask[:, :, :-1] >= mask[:, :, 1:])
 
 
+def test_active_first_order_is_the_stable_argsort():
+    """The counted partition that orders active points first is NumPy's stable argsort of the
+    inactivity, exactly (integer permutations), for every pattern of 6 points and random wider ones."""
+    from musculax.paths import _stable_partition
+    every = (np.arange(64)[:, None] >> np.arange(6)[None, :]) & 1
+    wide = np.random.default_rng(3).random((200, 13)) < 0.4
+    for act in (every.astype(bool), wide):
+        got = np.asarray(_stable_partition(jnp.asarray(act)))
+        np.testing.assert_array_equal(got, np.argsort(~act, axis=1, kind="stable"))
+
+
 def test_activity_rule_and_discontinuity(model, results):
     """OpenSim's rule: active while lo − 1e-5 ≤ value ≤ hi + 1e-5; the length jumps when the point switches."""
     ours = results[0]

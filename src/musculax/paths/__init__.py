@@ -17,7 +17,7 @@ function of coordinates (:class:`~musculax.model.MovingPathPoint`), which adds
 ``R ∂l/∂q`` to its Jacobian and ``R (2 ω × l̇ + l̈)`` to ``J̇ q̇``; a
 *conditional* point (:class:`~musculax.model.ConditionalPathPoint`) is part
 of the path only while its coordinate lies in its range. Inactive points are
-moved behind the active ones at run time (stable argsort), so they are
+moved behind the active ones at run time (a stable partition), so they are
 padding for every consumer; ``PointSet.mask`` is the run-time mask. A point
 switching on or off makes the length, ``J_Lq`` and, for inertial muscles,
 the mass points and the mass matrix discontinuous, as in OpenSim.
@@ -166,7 +166,7 @@ def _path_kinematics(model, kin: Kinematics):
     kinematics' velocity stage (else ``None``).
 
     Conditional points: inactive points are moved behind the active ones by a
-    stable argsort of the activity, so every consumer (lengths, Type II chain,
+    stable partition of the activity, so every consumer (lengths, Type II chain,
     closed form) sees "valid points first" exactly as for padding, and an
     inactive point *is* padding. The permutation is integer data: it carries
     no derivative, so J and J̇ q̇ are those of the current active polyline.
@@ -285,13 +285,27 @@ def lengths_from_points(model, pts: PointSet, jacobian: bool = True, speed: bool
     return (L, JL, JS) if speed else (L, JL)
 
 
+def _stable_partition(active):
+    """``jnp.argsort(~active, axis=1, stable=True)`` for a bool (nm, P), counted instead of sorted.
+
+    Each point's place is the number of active points before it (active points) or the number of active
+    points plus the inactive ones before it (inactive points); the order is that map's inverse. XLA:CPU does
+    not compile a while loop holding a ``sort`` as one function (its small-while-loop hoisting), and the
+    conditional points are ordered at every stage of a step."""
+    a = active.astype(jnp.int32)
+    place = jnp.where(active, jnp.cumsum(a, axis=1) - 1,
+                      jnp.sum(a, axis=1, keepdims=True) + jnp.cumsum(1 - a, axis=1) - 1)
+    i = jnp.arange(active.shape[1], dtype=jnp.int32)
+    return jnp.sum(jnp.where(place[:, None, :] == i[None, :, None], i[None, None, :], 0), axis=2)
+
+
 def _active_first(model, active):
     """``(take, order)``: ``take(a)`` reorders axis 1 of per-point arrays (nm, P, …) active points first
     (stable), ``order`` (nm, P) is that permutation; ``None`` without conditional points (the model's order
     is already active first)."""
     if "conditional" not in model.path_flags:
         return None
-    order = jnp.argsort(~active, axis=1, stable=True)
+    order = _stable_partition(active)
 
     def take(a):
         return None if a is None else jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
@@ -323,6 +337,10 @@ def _lengths_of_points(model, X, Xs, active, lines=None, with_lines=False, speed
     return (out[0], out[2]) if with_lines else out[0]
 
 
+#: largest nm · nb · 6 · nq whose body-wrench pull-back (:func:`_pull_back`) is formed elementwise
+SMALL_PULL_BACK = 4096
+
+
 def _pull_back(kin: Kinematics, body, loc, G):
     """``Σ_p G_pᵀ J_p`` (nm, nq) for points fixed on bodies ``body`` (nm, Q) at body-frame ``loc`` (nm, Q, 3),
     world forces ``G`` (nm, Q, 3); also the forces in body coordinates ``Rᵀ G`` (nm, Q, 3).
@@ -334,6 +352,10 @@ def _pull_back(kin: Kinematics, body, loc, G):
     w = jnp.concatenate([jnp.cross(loc, gb), gb], -1)
     nm = body.shape[0]
     Wb = jnp.zeros((nm, kin.jac.shape[0], 6), G.dtype).at[jnp.arange(nm)[:, None], body].add(w)
+    if Wb.size * kin.jac.shape[-1] <= SMALL_PULL_BACK:
+        # products and one sum, not a GEMM: XLA:CPU calls a library for this (nm, 6 nb) x (6 nb, nq) product,
+        # and a library call keeps a step's while loop from being compiled as one function
+        return jnp.sum(Wb[..., None] * kin.jac[None], axis=(1, 2)), gb
     return jnp.einsum("mbj,bjq->mq", Wb, kin.jac), gb
 
 
