@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,8 +13,10 @@ import numpy as np
 import pytest
 
 import musculax as mx
-from musculax.pipeline import forward
 from conftest import random_model, random_states, rel_err
+from musculax.pipeline import forward
+
+MODELS = Path(__file__).parents[2] / "shared" / "models"
 
 
 @pytest.fixture(scope="module")
@@ -124,23 +127,31 @@ STEP_SCRIPT = textwrap.dedent("""
     import sys
     import jax, jax.numpy as jnp
     import musculax as mx
-    arm = mx.models.arm(inertial=False)
-    s0 = mx.State(jnp.array([0.6, 1.0]), jnp.zeros(2))
-    sim = jax.jit(lambda m, s: mx.simulate(m, s, None, dt=1e-4, n_steps=20, integrator="rk4").q[-1])
-    text = sim.lower(arm, s0).compile().as_text()
+    if sys.argv[1] == "arm":
+        m, u = mx.models.arm(inertial=False), None
+        s0 = mx.State(jnp.array([0.6, 1.0]), jnp.zeros(2))
+    else:  # a muscle-driven OpenSim model
+        m = mx.load_osim(sys.argv[1], warn=False)
+        s0, u = mx.initial_state(m), 0.05 * jnp.ones(m.n_actuators)
+    sim = jax.jit(lambda m, s: mx.simulate(m, s, None, dt=1e-4, n_steps=20, controls=u, integrator="rk4").q[-1])
+    text = sim.lower(m, s0).compile().as_text()
     print(mx.cache.xla_defaults_applied, text.count(" while("), text.count('xla_cpu_small_call="true"'))
 """)
 
 
-def test_example_arm_step_loop_is_one_compiled_function():
-    """With musculax's XLA:CPU defaults the massless example arm's RK4 loop in ``simulate`` runs as one
-    compiled function (XLA:CPU's small-while-loop hoisting): its step holds no library call (the small
-    Cholesky and tridiagonal solves are unrolled) and no batched three-operand contraction (the skeleton's
-    J_mqᵀ M J_mq is one GEMM), and fits the byte threshold. docs/BENCHMARKS.md: 21 -> 6 us per step. In a
-    child process, as XLA reads its flags once; where the jaxlib is outside the measured window the defaults
-    are not applied and nothing is claimed."""
+@pytest.mark.parametrize("which", ["arm", "leg6dof9musc"])
+def test_step_loop_is_one_compiled_function(which):
+    """With musculax's XLA:CPU defaults the RK4 loop in ``simulate`` runs as one compiled function (XLA:CPU's
+    small-while-loop hoisting) for the massless example arm and for leg6dof9musc driven by its muscles: the
+    step holds no library call (the small Cholesky and tridiagonal solves are unrolled, small body-wrench
+    pull-backs are elementwise), no sort (conditional path points are ordered by counting) and no batched
+    three-operand contraction (the skeleton's J_mqᵀ M J_mq is one GEMM), and fits the byte threshold.
+    docs/BENCHMARKS.md: 21 -> 6 us and 124 -> 40 us per step. In a child process, as XLA reads its flags
+    once; where the jaxlib is outside the measured window the defaults are not applied and nothing is
+    claimed."""
+    arg = "arm" if which == "arm" else str(MODELS / f"{which}.osim")
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
-    out = subprocess.run([sys.executable, "-c", STEP_SCRIPT], capture_output=True, text=True, check=True,
+    out = subprocess.run([sys.executable, "-c", STEP_SCRIPT, arg], capture_output=True, text=True, check=True,
                          env=env).stdout.split()
     applied, loops, hoisted = out[-3] == "True", int(out[-2]), int(out[-1])
     low, high = mx.cache.XLA_DEFAULTS_JAXLIB

@@ -38,18 +38,21 @@ import jax
 #:   step of a small model fits as well (the example arm's massless step 21 -> 6 us, inertial
 #:   93 -> 46 us in five runs of six; its gradient 1.2x), with the same compile times for the programs measured, wrapped
 #:   ones included (docs/BENCHMARKS.md, 2026-12-24). A library call (LAPACK) and some contractions
-#:   (a three-operand einsum) keep a loop out, so the dynamics avoid both in their small cases.
+#:   (a three-operand einsum) keep a loop out, so the dynamics avoid both in their small cases. At
+#:   400 kB (the default since session 14) leg6dof9musc's muscle-driven step fits (its loop body is
+#:   300-360 kB: 124 -> 40 us), and so do more of arm26's wrapping loops (its muscle-driven step
+#:   740 -> 484 us, lengths and moment arms 1.7x), for 1-4 s more compile on those programs.
 #:
 #: Outputs agree to rounding.
 XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
-                    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=300000")
+                    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=400000")
 #: For long runs on one state, opt in with ``XLA_FLAGS="…"`` set to this before ``import musculax``
-#: (the other default is still added). At 1 MB the several-wrap passes fit too (one pass of arm26's
-#: TRIlong with its J_Lq is over 300 kB), so on one state OpenSim's whole wrapping iteration runs as one
-#: compiled function: arm26's muscle-driven RK4 step 1.5x faster, its ``mass_matrix`` and
-#: ``forward_dynamics`` with physiological muscle mass 1.25x and 1.33x, but those programs compile
-#: 1.5x, 2.6x and 1.35x slower (docs/BENCHMARKS.md), so it is not the default. (It also fits the example
-#: arm's inertial RK4 step: 12 us, but 11.7 s to compile against 2.8 s.)
+#: (the other default is still added). One several-wrap pass of arm26's TRIlong with its J_Lq is
+#: 300-400 kB, so it fits the default since session 14 (arm26's lengths and muscle-driven step hoist
+#: the same loops at 400 kB as at 1 MB); 1 MB also fits the loops of the programs with physiological
+#: muscle mass on wrapped paths (session 12: ``mass_matrix`` and ``forward_dynamics`` 1.25x and 1.33x
+#: faster, 2.6x and 1.35x slower to compile; docs/BENCHMARKS.md), so it is not the default. (It also fits
+#: the example arm's inertial RK4 step: 12 us, but 11.7 s to compile against 2.8 s.)
 XLA_CPU_LONG_RUNS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000"
 #: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
 #: know, so another version gets XLA's own defaults until the flags are checked there.
