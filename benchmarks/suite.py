@@ -156,6 +156,9 @@ def part_fd(cfg):
             batched = jax.jit(jax.vmap(lambda m, a, b, c: forward(m, a, b, c).qdd, (None, 0, 0, 0))).lower(model, qj, qdj, tj).compile()
             t_compile_b = time.perf_counter() - t0
             t_b = _median_time(lambda: _block(batched(model, qj, qdj, tj)), cfg["repeats"]) / cfg["batch"]
+            # the public function on the whole batch (it evaluates large batches in cache-sized chunks)
+            _block(mx.forward_dynamics(model, qj, qdj, tj))
+            t_api = _median_time(lambda: _block(mx.forward_dynamics(model, qj, qdj, tj)), cfg["repeats"]) / cfg["batch"]
             # one state, its arrays made beforehand as a user's would be (indexing a device array inside
             # the timed call dispatches three more programs: ~40 us each, measured 2026-12-24)
             q1, qd1, t1 = qj[0], qdj[0], tj[0]
@@ -163,7 +166,8 @@ def part_fd(cfg):
             _block(mx.forward_dynamics(model, q1, qd1, t1))
             t_compile_1 = time.perf_counter() - t0
             t_1 = _median_time(lambda: _block(mx.forward_dynamics(model, q1, qd1, t1)), cfg["repeats"] * 20)
-            row = dict(model=name, mass=mass, nq=model.nq, batch=cfg["batch"], batched_us=t_b * 1e6, single_us=t_1 * 1e6,
+            row = dict(model=name, mass=mass, nq=model.nq, batch=cfg["batch"], batched_us=t_b * 1e6, api_us=t_api * 1e6,
+                       single_us=t_1 * 1e6,
                        compile_batched_s=t_compile_b, compile_single_s=t_compile_1)
             if mass == "none":
                 o = OpenSimOracle(name, model)
@@ -173,6 +177,7 @@ def part_fd(cfg):
                 osim_us[name] = row["opensim_us"]
             row["opensim_us"] = osim_us.get(name, float("nan"))
             row["ratio_batched"] = row["opensim_us"] / row["batched_us"]
+            row["ratio_api"] = row["opensim_us"] / row["api_us"]
             row["ratio_single"] = row["opensim_us"] / row["single_us"]
             rows.append(row)
             print("fd", {k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
@@ -487,18 +492,20 @@ def report(results, meta):
     """The issue-10 section (every part but ``forward``, which has its own: :func:`bench_forward.report`)."""
     out = _header(meta)
     if "fd" in results:
-        out += ["**Forward dynamics** (q̈ at random states in range; musculax batched: one jitted vmap over the batch; "
+        out += ["**Forward dynamics** (q̈ at random states in range; musculax vmap: one jitted `jax.vmap` of "
+                "`pipeline.forward` over the batch; public: `mx.forward_dynamics` on the whole batch (chunked); "
                 "single: one `mx.forward_dynamics` call; OpenSim: per-state loop, muscles' forces off, "
                 "`setQ`/`setU`/`realizeAcceleration`/`getUDot`; ratio = OpenSim per state / musculax per state):", "",
-                "| model | muscle mass | nq | musculax batched (µs/state) | musculax single call (µs) | OpenSim loop (µs/state) "
-                "| ratio batched | ratio single | compile batched (s) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+                "| model | muscle mass | nq | musculax vmap (µs/state) | musculax public, batched (µs/state) "
+                "| musculax single call (µs) | OpenSim loop (µs/state) | ratio vmap | ratio public batched | ratio single "
+                "| compile vmap (s) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in results["fd"]:
             if "note" in r:
-                out.append(f"| {r['model']} | {r['mass']} | | {r['note']} | | | | | |")
+                out.append(f"| {r['model']} | {r['mass']} | | {r['note']} | | | | | | | |")
                 continue
-            out.append(f"| {r['model']} | {r['mass']} | {r['nq']} | {_fmt(r['batched_us'], 2)} | {_fmt(r['single_us'])} | "
-                       f"{_fmt(r['opensim_us'])} | {_fmt(r['ratio_batched'])}× | {_fmt(r['ratio_single'], 2)}× | "
-                       f"{_fmt(r['compile_batched_s'])} |")
+            out.append(f"| {r['model']} | {r['mass']} | {r['nq']} | {_fmt(r['batched_us'], 2)} | {_fmt(r.get('api_us'), 2)} | "
+                       f"{_fmt(r['single_us'])} | {_fmt(r['opensim_us'])} | {_fmt(r['ratio_batched'])}× | "
+                       f"{_fmt(r.get('ratio_api'))}× | {_fmt(r['ratio_single'], 2)}× | {_fmt(r['compile_batched_s'])} |")
         out.append("")
     if "paths" in results:
         out += ["**Muscle lengths and moment arms** (all wraps; musculax batched over the states; OpenSim per state: "
