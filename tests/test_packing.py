@@ -55,6 +55,8 @@ def test_one_state_calls_run_as_a_one_trip_loop_with_the_same_numbers_and_deriva
     plain = lambda qq: jnp.sum(mx.forward_dynamics.plain(model, qq, qd, tau) ** 2)  # noqa: E731
     np.testing.assert_array_equal(np.asarray(jax.grad(loss)(q)), np.asarray(jax.grad(plain)(q)))
     np.testing.assert_array_equal(np.asarray(jax.jacfwd(loss)(q)), np.asarray(jax.jacfwd(plain)(q)))
+    # models whose programs hold library calls take the loop-free program (the bound is the unrolled solve's)
+    assert packing.ONE_TRIP_MAX_NQ == mx.pipeline.SMALL_SOLVE
     # a batch above ONE_TRIP_BYTES is the loop-free program itself
     big = jnp.tile(q, (packing.ONE_TRIP_BYTES // 16 + 1, 1))
     text = mx.mass_matrix.looped.lower(*packing.pack(model), packing._ONE, big).compile().as_text()

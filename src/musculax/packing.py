@@ -110,6 +110,12 @@ def _one_trip(f, n, operands):
     return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), jnp.int32), operands, out))[2]
 
 
+#: models with more coordinates than this (``model.nq``) take the loop-free program: their programs hold
+#: library calls (LAPACK's Cholesky above ``pipeline.SMALL_SOLVE`` unknowns, Eigen's larger GEMMs), which
+#: XLA:CPU does not compile into a loop's function, so the loop would only add its own cost
+#: (Rajagopal2016, nq = 29: 3-8 us per call; docs/BENCHMARKS.md)
+ONE_TRIP_MAX_NQ = 6
+
 #: the trip count passed to the one-trip programs (a device array made once)
 _ONE = None
 
@@ -142,7 +148,8 @@ def model_function(fn=None, *, static_argnames=()):
         if p is None:
             return plain(model, *args, **kw)
         # reverse-mode derivatives cannot pass a while loop: traced arguments take the loop-free program
-        if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args)):
+        if (getattr(model, "nq", 0) > ONE_TRIP_MAX_NQ
+                or any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(args))):
             return packed(p[0], p[1], *args, **kw)
         if _ONE is None:
             with jax.ensure_compile_time_eval():
