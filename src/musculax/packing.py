@@ -15,7 +15,9 @@ cannot see (:func:`_one_trip`). XLA:CPU otherwise executes a program kernel by k
 concurrent executor whenever a buffer exceeds 512 bytes (the packed model always does), at a few
 microseconds per kernel; a small loop body it compiles as one function instead
 (``xla_cpu_small_while_loop_byte_threshold``, raised by :mod:`musculax.cache`). arm26's massless
-``forward_dynamics`` call: ~50 -> ~17 µs (docs/BENCHMARKS.md).
+``forward_dynamics`` call: 35 -> 19 µs on one core (docs/BENCHMARKS.md, 2026-12-24). Models with more than
+:data:`ONE_TRIP_MAX_NQ` coordinates keep the loop-free program (their library calls stay outside any loop
+function).
 """
 
 from __future__ import annotations
@@ -99,7 +101,8 @@ def _one_trip(f, n, operands):
 
     The operands pass through an optimisation barrier together with the loop counter, so XLA can
     neither hoist the body out of the loop as invariant nor remove the loop (its trip count is data).
-    ``f`` is a jitted function, so its trace is made once and reused for the output shapes."""
+    ``f`` should call a jitted function (here the plain program), whose trace ``eval_shape`` makes once
+    and the loop body reuses."""
     out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(f, *operands))
 
     def body(carry):
