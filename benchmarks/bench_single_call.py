@@ -3,8 +3,9 @@
 For each model (massless muscles) a fresh child process per version times ``forward_dynamics``,
 ``mass_matrix`` and ``inverse_dynamics`` called on one concrete state (median of 2000 calls after
 a warm-up; the state's arrays made beforehand, as a user's would be) and the first call including its
-compile. The previous version runs from a git worktree of ``--baseline-rev`` with the same XLA:CPU flags
-(both set them on import). OpenSim 4.6: ``realizeAcceleration`` per state, muscles' forces off, in this
+compile. The previous version runs from a git worktree of ``--baseline-rev``. Both children inherit the
+XLA:CPU flags this process's ``import musculax`` put in ``$XLA_FLAGS`` (musculax's present defaults; a
+version leaves flags already set alone), so the comparison is of the code under the same flags. OpenSim 4.6: ``realizeAcceleration`` per state, muscles' forces off, in this
 process (``benchmarks/suite.py``'s oracle). Outputs of both versions are compared (max relative
 difference).
 
