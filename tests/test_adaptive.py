@@ -221,6 +221,34 @@ def test_muscles_match_opensim_manager(tug):
         assert np.all(np.asarray(tr.tendon_force) > 0)
 
 
+def test_loose_accuracy_picks_bosh3_for_muscle_driven_runs(tug, pendulum):
+    """``accuracy`` alone picks Bosh3 for a muscle-driven run at 1e-5 and looser (there the step is
+    stability-bound and Bosh3 takes fewer evaluations: integrators/adaptive.py), Tsit5 tighter and
+    without a muscle state: the default run is the named pair's, step for step."""
+    from musculax.integrators import check_run
+
+    model, runs = tug
+    sto, (q, qd, a, fl) = runs["constant"]
+    s0 = mx.State(q[0], qd[0], a[0], fl[0])
+
+    def run(**kw):
+        return mx.simulate(model, s0, dt=0.01, n_steps=50, controls=sto, **kw)
+
+    for acc, pair in ((1e-3, "bosh3"), (1e-6, "tsit5")):
+        d, n = run(accuracy=acc), run(accuracy=acc, integrator=pair)
+        assert int(d.stats.n_evals) == int(n.stats.n_evals) and int(d.stats.n_accepted) == int(n.stats.n_accepted)
+        np.testing.assert_array_equal(np.asarray(d.q), np.asarray(n.q))
+    # Bosh3 at 1e-3 still follows OpenSim's 1e-9 run (measured 1.1e-8 m over the 0.5 s; the bound leaves
+    # room for a different step sequence, far below the block's travel)
+    print(f"\nTug_of_War_Millard, Bosh3 at accuracy 1e-3: {int(d.stats.n_evals)} evaluations, max |Δq| "
+          f"{float(np.abs(np.asarray(d.q) - q).max()):.1e} m")
+    assert float(np.abs(np.asarray(d.q) - q).max()) < 1e-6
+    d, n = (mx.simulate(pendulum, start(), dt=DT, n_steps=N, accuracy=1e-4, **kw) for kw in ({}, {"integrator": "tsit5"}))
+    np.testing.assert_array_equal(np.asarray(d.q), np.asarray(n.q))
+    assert [check_run(model, None, 10, acc, None, muscle_driven=md)[0]
+            for acc, md in ((1e-5, True), (9.9e-6, True), (1e-2, False))] == ["bosh3", "tsit5", "tsit5"]
+
+
 def test_simulate_command_accuracy(tug, tmp_path, capsys):
     """``musculax simulate … --accuracy A``: adaptive Tsit5, ``--dt`` the output interval (1001 rows
     over 0.5 s), states equal to OpenSim's Manager as in the Python run; bad combinations exit 2."""

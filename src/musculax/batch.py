@@ -122,12 +122,13 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
       dtype: e.g. ``jnp.float32`` for throughput (model, states and inputs cast).
       outputs: also return the tendon forces (one discarded extra step, as ``simulate``).
       accuracy, max_steps: adaptive stepping as in :func:`~musculax.simulate` (``integrator``
-        ``"tsit5"``, ``"dopri5"`` or ``"bosh3"``; ``accuracy`` alone picks Tsit5): each trajectory
+        ``"tsit5"``, ``"dopri5"`` or ``"bosh3"``; ``accuracy`` alone picks as ``simulate`` does): each trajectory
         takes its own steps (a vmapped solve runs until the last one finishes), saved every
         ``dt``; ``stats`` fields are (B,). A trajectory that runs out of ``max_steps`` raises
         :class:`~musculax.errors.IntegrationError` naming it and the time it reached.
     """
-    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps,
+                                                muscle_driven=getattr(state0, "activation", None) is not None)
     if dtype is not None:
         model = model.astype(dtype)
     dt_ = model.body_mass.dtype

@@ -234,7 +234,8 @@ def main(argv=None) -> int:
                     help="massless muscles (default, OpenSim's model), physiological masses, or move FRACTION "
                          "of each segment's mass into its muscles")
     sm.add_argument("--integrator", choices=["rk4", "semi_implicit_euler", "tsit5", "dopri5", "bosh3"], default=None,
-                    help="adaptive tsit5 (default), dopri5 or bosh3; fixed-step rk4 or semi_implicit_euler")
+                    help="adaptive tsit5, dopri5 or bosh3 (default: bosh3 for a model with muscles at --accuracy 1e-5 and "
+                         "looser, else tsit5); fixed-step rk4 or semi_implicit_euler")
     sm.add_argument("--dt", type=float, default=1e-4,
                     help="output interval of the states, s (default 1e-4); the step of a fixed-step integrator")
     sm.add_argument("--wrap-forces", choices=["opensim", "virtual_work"], default="opensim",

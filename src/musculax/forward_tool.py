@@ -8,7 +8,9 @@ and ``…/speed``, ``/forceset/<muscle>/activation``, ``/forceset/<muscle>/fiber
 ``…/normalized_tendon_force`` for DeGroote's elastic tendon), and the tendon forces (N, one
 column per muscle) beside it (``<out>_tendon_forces.sto``).
 
-Defaults: adaptive, error-controlled steps (Tsit5, :mod:`musculax.integrators.adaptive`; OpenSim's
+Defaults: adaptive, error-controlled steps (Tsit5 at the default accuracy, Bosh3 at 1e-5 and looser with
+muscles:
+:func:`musculax.integrators.adaptive.default_pair`; OpenSim's
 Manager is error-controlled too) at accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt``
 (:data:`DEFAULT_DT`) seconds. A fixed step is not a safe default: OpenSim's own paths have jumps
 (arm26's TRIlong moment arm jumps by 7.8 mm where its three-wrap path switches), which a fixed
@@ -102,7 +104,8 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     ``controls``: an OpenSim controls ``.sto`` (columns named by actuator); ``excitations``:
     ``NAME=VALUE`` strings, held constant; ``initial_states``: a states ``.sto`` whose first row
     is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
-    ``integrator``: ``None`` (Tsit5), a fixed-step or an adaptive one (:func:`musculax.simulate`);
+    ``integrator``: ``None`` (the adaptive pair :func:`..integrators.adaptive.default_pair` picks for the
+    accuracy: Tsit5 at the default 1e-7, Bosh3 at 1e-5 and looser when muscles pull), a fixed-step or an adaptive one (:func:`musculax.simulate`);
     ``accuracy``: the adaptive tolerance (default :data:`DEFAULT_ACCURACY`), ``dt`` then the output
     interval; a fixed-step integrator steps ``dt``. ``wrap_forces``: how wrapped muscles pull (:func:`musculax.load_osim`; "opensim", the
     default, as OpenSim does). Returns ``(states path, tendon-force path)``.
@@ -111,6 +114,7 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     import jax.numpy as jnp
 
     from .integrators import ADAPTIVE, FIXED, State, initial_state, simulate
+    from .integrators.adaptive import default_pair
 
     if controls is not None and excitations:
         raise ModelError("give either a controls file or excitations, not both")
@@ -118,14 +122,14 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
         raise ModelError(f"--t-final and --dt must be positive, got {t_final} and {dt}")
     if accuracy is not None and not (math.isfinite(accuracy) and accuracy > 0):
         raise ModelError(f"--accuracy must be a positive number, got {accuracy}")
-    if integrator is None:
-        integrator = ADAPTIVE[0]
     if accuracy is not None and integrator in FIXED:
         raise ModelError(f"--accuracy chooses an adaptive integrator ({', '.join(ADAPTIVE)}); --integrator "
                          f"{integrator} takes fixed steps of --dt")
-    if integrator in ADAPTIVE and accuracy is None:
+    if integrator in ADAPTIVE + (None,) and accuracy is None:
         accuracy = DEFAULT_ACCURACY
     model = load_osim(model_path, warn=not quiet, wrap_forces=wrap_forces, **(mass_kwargs or {}))
+    if integrator is None:
+        integrator = default_pair(accuracy, muscle_driven=model.muscles is not None)
     doc = parse_osim(model_path, strict=False)
     joints_of = {c.name if hasattr(c, "name") else c: j.name for j in doc.joints for c in j.coordinates}
     u = os.fspath(controls) if controls is not None else jnp.asarray(_excitations(model, excitations))

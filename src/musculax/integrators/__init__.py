@@ -32,7 +32,7 @@ from ..kinematics import kinematics_position
 from ..packing import model_function
 from ..paths import path_lengths
 from ..pipeline import forward
-from .adaptive import ADAPTIVE, DEFAULT_MAX_STEPS, SolverStats, check_accuracy, check_result, rollout_adaptive
+from .adaptive import ADAPTIVE, DEFAULT_MAX_STEPS, SolverStats, check_accuracy, check_result, default_pair, rollout_adaptive
 from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401 (ControlWarning: re-exported)
 
 
@@ -243,12 +243,13 @@ def check_state(model, state0: State) -> State:
     return s0
 
 
-def check_run(model, integrator, n_steps, accuracy=None, max_steps=None):
+def check_run(model, integrator, n_steps, accuracy=None, max_steps=None, muscle_driven=False):
     """Host-side checks of the run arguments; returns ``(integrator, accuracy, max_steps)`` with the
-    adaptive defaults filled in (``integrator=None``: RK4, or Tsit5 when an ``accuracy`` is given;
+    adaptive defaults filled in (``integrator=None``: RK4, or :func:`.adaptive.default_pair` of an
+    ``accuracy`` given: Bosh3 for a ``muscle_driven`` run at 1e-5 and looser, else Tsit5;
     an adaptive integrator without ``accuracy``: 1e-3, OpenSim's default)."""
     if integrator is None:
-        integrator = "rk4" if accuracy is None else "tsit5"
+        integrator = "rk4" if accuracy is None else default_pair(accuracy, muscle_driven)
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; choose from {INTEGRATORS}")
     if not isinstance(n_steps, int) or n_steps < 1:
@@ -338,15 +339,16 @@ def simulate(
     :mod:`musculax.batch`.
 
     ``integrator``: ``"rk4"`` (the default) or ``"semi_implicit_euler"`` at fixed steps of ``dt``,
-    or an adaptive pair ``"tsit5"`` (the default when ``accuracy`` is given), ``"dopri5"``,
-    ``"bosh3"`` (:mod:`.adaptive`): steps chosen for the error tolerance ``accuracy`` (default
+    or an adaptive pair ``"tsit5"``, ``"dopri5"``, ``"bosh3"`` (:mod:`.adaptive`; ``accuracy`` alone
+    picks Bosh3 for a muscle-driven run at 1e-5 and looser, else Tsit5: :func:`.adaptive.default_pair`): steps chosen for the error tolerance ``accuracy`` (default
     1e-3, OpenSim's; what it means there), the states saved every ``dt`` seconds as with fixed
     steps, and ``Trajectory.stats`` counting derivative evaluations, accepted and rejected steps.
     ``max_steps`` (default 100 000) bounds its attempted steps; a solve that runs out raises
     :class:`~musculax.errors.IntegrationError` naming the time reached. ``accuracy`` or
     ``max_steps`` with a fixed-step integrator, and ``accuracy`` ≤ 0, raise ``ValueError``.
     """
-    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps,
+                                                muscle_driven=getattr(state0, "activation", None) is not None)
     dt_ = model.body_mass.dtype
     s0 = check_state(model, state0)
     tau_arr, tau_fn = check_controls(model, tau, n_steps, dt_)

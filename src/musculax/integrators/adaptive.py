@@ -6,9 +6,22 @@ come out at the same save times ``t0 + k·dt`` (k = 0 … n) as the fixed-step p
 output of the pair between steps), so a :class:`~musculax.Trajectory` has the same shape and
 every consumer works unchanged.
 
-Pairs (``integrator=``): ``"tsit5"`` (Tsitouras 5(4), the default), ``"dopri5"``
-(Dormand–Prince 5(4)), ``"bosh3"`` (Bogacki–Shampine 3(2), cheaper steps at loose accuracy).
-All three are first-same-as-last: 6, 6 and 3 new derivative evaluations per attempted step.
+Pairs (``integrator=``): ``"tsit5"`` (Tsitouras 5(4)), ``"dopri5"`` (Dormand–Prince 5(4)),
+``"bosh3"`` (Bogacki–Shampine 3(2)). All three are first-same-as-last: 6, 6 and 3 new derivative
+evaluations per attempted step. ``accuracy`` without ``integrator`` picks :func:`default_pair`:
+Bosh3 for muscle-driven runs (a muscle state) at ``accuracy`` ≥ :data:`LOOSE_ACCURACY` (1e-5),
+Tsit5 otherwise. Muscle-driven models are stiff enough that at loose accuracies the step is bounded
+by the pair's stability region, not by its error estimate, and per evaluation Bosh3's region is the
+larger (negative real axis ≈ −2.5 for 3 evaluations against Tsit5's ≈ −3.5 for 6). Measured
+(1 s, constant excitations, error against OpenSim's 1e-9 run; docs/BENCHMARKS.md): leg6dof9musc at
+accuracy 1e-3 Bosh3 1048 evaluations (error 1.2e-3) against Tsit5's 1765 (8.3e-4), at 1e-4 1201
+(3.7e-5) against 1765 (2.8e-4), at 1e-5 1615 (2.2e-6) against 1975 (3.8e-6); at 1e-6 the two are
+even (2497 against 2431), at 1e-7 Tsit5 takes fewer (3433 against 4234). arm26 at 1e-4 Bosh3 925
+evaluations (9.8e-6) against Tsit5's 787 (2.5e-2: its steps cross the kinks of the wrapped paths
+unresolved; 2.3e-6 needs 1e-7 and 3763 evaluations). A smooth, non-stiff system is the other way
+round (the pendulum of tests/test_adaptive.py at 1e-4: Tsit5 85 evaluations, error 3.0e-5; Bosh3
+139, 2.7e-4), hence Tsit5 without muscles.
+
 The controller is diffrax's ``PIDController`` as a PI controller (pcoeff 0.4, icoeff 0.3, the
 coefficients diffrax's documentation suggests; h ← h · clip(0.9 ε_n^(−(0.3+0.4)/k) ε_{n−1}^(0.4/k),
 0.2, 10), k = order + 1). Muscle-driven models are mildly stiff (elastic tendons, fibre damping):
@@ -70,6 +83,20 @@ from ..errors import IntegrationError
 #: imported on first use, so ``import musculax`` does not pay for it
 PAIRS = {"tsit5": ("Tsit5", 6), "dopri5": ("Dopri5", 6), "bosh3": ("Bosh3", 3)}
 ADAPTIVE = tuple(PAIRS)
+#: ``accuracy`` from which :func:`default_pair` takes Bosh3 (module docstring)
+LOOSE_ACCURACY = 1e-5
+
+
+def default_pair(accuracy, muscle_driven: bool) -> str:
+    """The pair ``accuracy`` alone picks (module docstring): ``"bosh3"`` for a ``muscle_driven`` run at
+    ``accuracy`` ≥ :data:`LOOSE_ACCURACY`, else ``"tsit5"``; ``"tsit5"`` also for a traced ``accuracy``,
+    whose value is unknown, and for one that is not a number (:func:`check_accuracy` then refuses it)."""
+    if not muscle_driven:
+        return "tsit5"
+    try:
+        return "bosh3" if float(accuracy) >= LOOSE_ACCURACY else "tsit5"
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError):
+        return "tsit5"
 #: PI step-size controller coefficients (module docstring)
 PCOEFF, ICOEFF = 0.4, 0.3
 #: attempted steps per solve when the caller gives no ``max_steps``
