@@ -21,11 +21,12 @@ Per model (leg6dof9musc, arm26) and excitation pattern:
   is musculax itself at a small step ``h_ref`` (checked on the massless model against OpenSim's
   1e-9 run: column "ref check"), and the target error is OpenSim's default-accuracy error on the
   massless model; the OpenSim time in the ratio is the massless model's.
-* **Adaptive** (massless rows): musculax's error-controlled Tsit5 (``mx.simulate(..., accuracy=A)``,
+* **Adaptive**: musculax's error-controlled pairs ``cfg["fw_pairs"]`` (Bosh3, the
+  default of muscle-driven runs at loose accuracy, and Tsit5; ``mx.simulate(..., accuracy=A, integrator=pair)``,
   states saved every 10 ms) at the loosest ``A`` of a quarter-decade ladder (``fw_accuracies``,
   loose to tight; ``A`` is traced, so one compiled program; a solve that fails, e.g. a fibre state
-  leaving its domain at a loose ``A``, counts as not met after ``MAX_STEPS`` attempted steps) whose error against OpenSim's 1e-9 run
-  is at most ``e_osim``; timed as one call (``outputs=False``). Work: musculax's derivative
+  leaving its domain at a loose ``A``, counts as not met after ``MAX_STEPS`` attempted steps) whose error against the
+  reference (OpenSim's 1e-9 run; with muscle mass musculax at ``h_ref``, as for RK4) is at most ``e_osim``; timed as one call (``outputs=False``). Work: musculax's derivative
   evaluations and accepted/rejected steps (``Trajectory.stats``) against OpenSim's "number of
   realizations" and steps taken/attempted, read from the Manager's log of one more (untimed)
   default-accuracy run (cumulative over its ``integrate`` calls).
@@ -316,8 +317,10 @@ def run_case(cfg, name, mass):
                        ratio_single=t_osim / t_mx)
             rows.append(row)
             print("forward", {k: v for k, v in row.items() if k != "tested"}, flush=True)
-            if mass == "none" and cfg.get("fw_accuracies"):
-                rows.append(adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, row))
+            adaptive = {}
+            for pair in (cfg.get("fw_pairs", ("tsit5",)) if cfg.get("fw_accuracies") else ()):
+                rows.append(adaptive_row(cfg, o, model, s0, controls, ref, e_osim, t_osim, row, pair))
+                adaptive[pair] = rows[-1]
                 print("forward", {k: v for k, v in rows[-1].items() if k != "tested"}, flush=True)
             B = cfg["fw_batch"].get(f"{name}:{mass}", cfg["fw_batch"].get(name))
             if kind != "constant" or not B:
@@ -344,12 +347,35 @@ def run_case(cfg, name, mass):
                              in_range=inside,
                              finite=bool(np.all(np.isfinite(np.asarray(qb)))), ratio_batch=t_ob / t_b))
             print("forward", rows[-1], flush=True)
+            for pair, ad in adaptive.items():   # the same batch, adaptive at the accuracy the single run needed
+                if pair != cfg["fw_pairs"][0] or not ad["target_met"] or not cfg.get("fw_batch_adaptive"):
+                    continue
+                n_out = int(round(T / DT_OUT))
+
+                def batch_ad(pair=pair, acc=ad["accuracy"]):
+                    tr = mx.simulate_batch(model, sb, dt=DT_OUT, n_steps=n_out, controls=per, controls_batched=True,
+                                           outputs=False, accuracy=acc, integrator=pair, max_steps=MAX_STEPS)
+                    jax.block_until_ready(tr.q)
+                    return tr
+
+                t0 = time.perf_counter()
+                tr = batch_ad()
+                first = time.perf_counter() - t0
+                t_ba = median_time(batch_ad, 1)
+                rows.append(dict(model=name, mass=mass, pattern="constant, per trajectory", T=T, batch=B, adaptive=pair,
+                                 accuracy=ad["accuracy"], musculax_s=t_ba, compile_batch_s=first - t_ba, opensim_s=t_ob,
+                                 opensim_sample=len(sample), in_range=inside,
+                                 n_evals_mean=float(np.mean(np.asarray(tr.stats.n_evals))),
+                                 finite=bool(np.all(np.isfinite(np.asarray(tr.q)))), ratio_batch=t_ob / t_ba))
+                print("forward", rows[-1], flush=True)
     return rows
 
 
-def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row):
-    """The adaptive (Tsit5) row of one massless case: the loosest accuracy of ``cfg["fw_accuracies"]``
-    whose error against OpenSim's 1e-9 run is at most ``e_osim``; wall time of one call; work of both."""
+def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row, pair="tsit5"):
+    """The adaptive row of one case and embedded pair (``"tsit5"``, ``"bosh3"``, …): the loosest accuracy
+    of ``cfg["fw_accuracies"]`` whose error against the reference ``q_ref`` (OpenSim's 1e-9 run; with
+    muscle mass musculax at ``h_ref``, as the RK4 row) is at most ``e_osim``; wall time of one call; work
+    of both (OpenSim's: the massless model's run)."""
     import jax
 
     import musculax as mx
@@ -362,7 +388,7 @@ def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row):
 
     def run(acc):   # a loose accuracy can fail (a fibre state leaving its domain): bounded work, then an error
         return mx.simulate(model, s0, dt=DT_OUT, n_steps=n_out, controls=ctl, accuracy=acc, outputs=False,
-                           max_steps=MAX_STEPS)
+                           max_steps=MAX_STEPS, integrator=pair)
 
     t0 = time.perf_counter()
     jax.block_until_ready(run(1e-3).q)
@@ -385,7 +411,7 @@ def adaptive_row(cfg, o, model, s0, controls, q_ref, e_osim, t_osim, rk4_row):
     t_mx = median_time(lambda: jax.block_until_ready(run(acc).q), cfg["fw_repeats"])
     real, taken, attempted = o.work()
     st = tr.stats
-    return dict(model=rk4_row["model"], mass="none", pattern=rk4_row["pattern"], T=T, adaptive="tsit5", accuracy=acc,
+    return dict(model=rk4_row["model"], mass=rk4_row["mass"], pattern=rk4_row["pattern"], T=T, adaptive=pair, accuracy=acc,
                 opensim_error=e_osim, opensim_s=t_osim, in_range=rk4_row["in_range"], ref_check=rk4_row["ref_check"],
                 tested_accuracies=tested, musculax_error=tested[f"{acc:.3g}"], target_met=bool(reached),
                 musculax_s=t_mx, compile_single_s=first - t_mx, ratio_single=t_osim / t_mx,
@@ -471,18 +497,27 @@ def report(rows):
                       if r["single"] == "one call" else f"| {_f(r['compile_chunk_s'], '.0f')} (chunked: 1 program) |"))
     ad = [r for r in rows if "adaptive" in r]
     if ad:
-        out += ["", "Adaptive stepping (massless rows): musculax's error-controlled Tsit5 "
-                "(`mx.simulate(..., accuracy=A)`, states every 10 ms) at the loosest accuracy A of a quarter-decade "
-                "ladder whose error against OpenSim's 1e-9 run is at most OpenSim's at its default accuracy (1e-3); "
+        out += ["", "Adaptive stepping: musculax's error-controlled embedded pairs, Bosh3 (the "
+                "default for muscle-driven runs at accuracy 1e-5 and looser) and Tsit5 "
+                "(`mx.simulate(..., accuracy=A, integrator=pair)`, states every 10 ms) at the loosest accuracy A of a quarter-decade "
+                "ladder whose error against the reference (OpenSim's 1e-9 run; with muscle mass musculax at a small RK4 "
+                "step, as above) is at most OpenSim's at its default accuracy (1e-3); "
                 "evaluations: derivative evaluations (musculax: `Trajectory.stats.n_evals`; RK4: 4 per step) and "
                 "OpenSim's realizations and steps taken / attempted (its Manager log); ratio = OpenSim wall / musculax "
-                "wall (compile excluded).", "",
-                "| model | excitations | T (s) | OpenSim error (rad) | accuracy A | musculax error (rad) "
+                "wall (compile excluded). Rows \"per trajectory\": the RK4 table's batch of B trajectories in one "
+                "`simulate_batch` call, adaptive (each its own steps) at the accuracy the single run needed.", "",
+                "| model | muscle mass | excitations | pair | T (s) | OpenSim error (rad) | accuracy A | musculax error (rad) "
                 "| musculax evaluations | steps accepted / rejected | OpenSim realizations | OpenSim steps taken / attempted "
                 "| RK4 evaluations (row above) | OpenSim (s) | musculax (s) | ratio | compile (s) |",
-                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in ad:
-            out.append(f"| {r['model']} | {r['pattern']} | {r['T']:g} | {r['opensim_error']:.2e} | {r['accuracy']:.3g} "
+            if "batch" in r:
+                out.append(f"| {r['model']} | {r['mass']} | {r['pattern']} (B = {r['batch']}) | {r['adaptive']} | {r['T']:g} | "
+                           f"| {r['accuracy']:.3g} | | {r['n_evals_mean']:.0f} (mean) | | | | "
+                           f"| {_f(r['opensim_s'], '.2f')} (B × median of {r['opensim_sample']}) | {_f(r['musculax_s'], '.2f')} "
+                           f"| **{_ratio(r['ratio_batch'])}×** | {_f(r['compile_batch_s'], '.1f')} |")
+                continue
+            out.append(f"| {r['model']} | {r['mass']} | {r['pattern']} | {r['adaptive']} | {r['T']:g} | {r['opensim_error']:.2e} | {r['accuracy']:.3g} "
                        f"| {r['musculax_error']:.2e}{'' if r['target_met'] else ' (target not met)'} | {r['n_evals']} "
                        f"| {r['n_accepted']} / {r['n_rejected']} | {_f(r['opensim_realizations'], 'd')} "
                        f"| {_f(r['opensim_steps'], 'd')} / {_f(r['opensim_attempted'], 'd')} | {r['rk4_evals']} "
@@ -492,11 +527,11 @@ def report(rows):
 
 
 FULL = dict(fw_models=(("leg6dof9musc", ("none", "physiological")), ("arm26", ("none", "physiological"))),
-            fw_guard={"arm26:none": 1800, "arm26:physiological": 900}, fw_batch={"leg6dof9musc": 1000, "leg6dof9musc:physiological": 256, "arm26": 4}, fw_T=T_END, fw_repeats=3,
-            fw_osim_repeats=3, fw_osim_sample=8, fw_ladder=LADDER, fw_accuracies=ACCURACIES)
+            fw_guard={"arm26:none": 1800, "arm26:physiological": 1500}, fw_batch={"leg6dof9musc": 1000, "leg6dof9musc:physiological": 256, "arm26": 4}, fw_T=T_END, fw_repeats=3,
+            fw_osim_repeats=3, fw_osim_sample=8, fw_ladder=LADDER, fw_accuracies=ACCURACIES, fw_pairs=("bosh3", "tsit5"), fw_batch_adaptive=True)
 SMOKE = dict(fw_models=(("Tug_of_War_Millard", ("none",)),), fw_guard={}, fw_batch={"Tug_of_War_Millard": 2},
              fw_T=0.02, fw_repeats=1, fw_osim_repeats=1, fw_osim_sample=1, fw_ladder=(CHUNK,),
-             fw_accuracies=(1e-3, 1e-6))
+             fw_accuracies=(1e-3, 1e-6), fw_pairs=("bosh3",))
 
 
 def main(argv=None):
