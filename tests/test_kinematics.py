@@ -102,3 +102,24 @@ def test_locked_coordinate_is_held():
     kin = mx.forward_kinematics(m, jnp.array([0.2]), jnp.array([1.0]))
     np.testing.assert_allclose(kin.q_all, [0.7, 0.2], atol=0)
     assert np.all(np.asarray(kin.twist[1]) == 0)
+
+
+def test_small_float32_products_are_unrolled_and_float64_ones_are_xla_dots():
+    """``spatial.mm``/``matvec`` unroll float32 contractions up to ``UNROLL_F32`` (XLA:CPU's small float32
+    batched dots are slow) into the same products to float32 rounding; float64 ones stay XLA's dots,
+    bitwise."""
+    from musculax import spatial
+
+    rng = np.random.default_rng(5)
+    a, b, v = rng.normal(size=(7, 6, 6)), rng.normal(size=(7, 6, 3)), rng.normal(size=(7, 6))
+    for x, y, ref in ((a, b, a @ b), (a, v, np.einsum("nij,nj->ni", a, v))):
+        f = spatial.mm if y.ndim == 3 else spatial.matvec
+        out32 = f(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
+        assert out32.dtype == jnp.float32
+        np.testing.assert_allclose(np.asarray(out32), ref, rtol=0, atol=1e-5)   # 6 terms of O(1): ~1e-6
+        jx = jax.make_jaxpr(f)(jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32))
+        assert "dot_general" not in str(jx)
+        out64 = f(jnp.asarray(x), jnp.asarray(y))
+        np.testing.assert_array_equal(np.asarray(out64), np.asarray(jnp.matmul(x, y) if y.ndim == 3 else
+                                                                      jnp.einsum("...ij,...j->...i", x, y)))
+        assert "dot_general" in str(jax.make_jaxpr(f)(jnp.asarray(x), jnp.asarray(y)))

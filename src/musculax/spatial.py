@@ -35,12 +35,22 @@ def axis_angle(axis, angle):
 #: batched kinematics) it measured no faster than XLA's dots, and it grows the program by ~40 % (the
 #: arm's gradient compiled in 66 s against 42 s); isolated batched 3×3 products are 3× faster unrolled.
 UNROLL = 0
+#: the same for float32 operands, on: XLA:CPU's batched dot of small float32 matrices is ~3× slower than its
+#: float64 one (100 000 products of 6 × 6: 48–53 ms against 16–17 ms; unrolled 1.6 ms either way), which made
+#: float32 batches slower than float64 ones; unrolled, the example arm's 256-trajectory RK4 batch runs 10.9
+#: against 15.6 µs per trajectory-step, faster than float64's 11.5 (docs/BENCHMARKS.md, 2026-12-24)
+UNROLL_F32 = 8
+
+
+def _unrolled(a, b):
+    k = a.shape[-1]
+    return k <= (UNROLL_F32 if a.dtype == jnp.float32 and b.dtype == jnp.float32 else UNROLL)
 
 
 def mm(a, b):
     """Batched ``a @ b`` for (…, n, k) and (…, k, m), broadcasting the leading dimensions."""
     k = a.shape[-1]
-    if k > UNROLL:
+    if not _unrolled(a, b):
         return jnp.matmul(a, b)
     out = a[..., :, 0:1] * b[..., 0:1, :]
     for i in range(1, k):
@@ -51,7 +61,7 @@ def mm(a, b):
 def matvec(m, v):
     """Batched ``m @ v`` for (…, n, k) and (…, k)."""
     k = m.shape[-1]
-    if k > UNROLL:
+    if not _unrolled(m, v):
         return jnp.einsum("...ij,...j->...i", m, v)
     out = m[..., :, 0] * v[..., 0:1]
     for i in range(1, k):
