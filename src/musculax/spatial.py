@@ -37,8 +37,8 @@ def axis_angle(axis, angle):
 UNROLL = 0
 #: the same for float32 operands, on: XLA:CPU's batched dot of small float32 matrices is ~3× slower than its
 #: float64 one (100 000 products of 6 × 6: 48–53 ms against 16–17 ms; unrolled 1.6 ms either way), which made
-#: float32 batches slower than float64 ones; unrolled, the example arm's 256-trajectory RK4 batch runs 10.9
-#: against 15.6 µs per trajectory-step, faster than float64's 11.5 (docs/BENCHMARKS.md, 2026-12-24)
+#: float32 batches slower than float64 ones (the suite's float32 part: 0.51–0.88× of float64's speed before,
+#: 0.93–0.96× unrolled; docs/BENCHMARKS.md, 2026-12-24)
 UNROLL_F32 = 8
 
 
