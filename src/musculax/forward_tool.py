@@ -8,11 +8,9 @@ and ``…/speed``, ``/forceset/<muscle>/activation``, ``/forceset/<muscle>/fiber
 ``…/normalized_tendon_force`` for DeGroote's elastic tendon), and the tendon forces (N, one
 column per muscle) beside it (``<out>_tendon_forces.sto``).
 
-Defaults: adaptive, error-controlled steps (Tsit5 at the default accuracy, Bosh3 at 1e-5 and looser with
-muscles:
-:func:`musculax.integrators.adaptive.default_pair`; OpenSim's
-Manager is error-controlled too) at accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt``
-(:data:`DEFAULT_DT`) seconds. A fixed step is not a safe default: OpenSim's own paths have jumps
+Defaults: adaptive, error-controlled steps (Tsit5 at the default accuracy, Bosh3 with muscles at 1e-5 and
+looser: :func:`musculax.integrators.adaptive.default_pair`; OpenSim's Manager is error-controlled too) at
+accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt`` (:data:`DEFAULT_DT`) seconds. A fixed step is not a safe default: OpenSim's own paths have jumps
 (arm26's TRIlong moment arm jumps by 7.8 mm where its three-wrap path switches), which a fixed
 step crosses with a first-order error (RK4 at 1e-4 s: 5.4e-4 rad RMS against the Manager at
 1e-9 over 0.5 s; adaptive at 1e-8: 3.6e-8; tests/test_forward_opensim.py). A fixed-step
@@ -105,7 +103,8 @@ def run_simulate(model_path, out_path, t_final, controls=None, excitations=(), m
     ``NAME=VALUE`` strings, held constant; ``initial_states``: a states ``.sto`` whose first row
     is the start (OpenSim's labels, e.g. a previous run's output) instead of the default start.
     ``integrator``: ``None`` (the adaptive pair :func:`..integrators.adaptive.default_pair` picks for the
-    accuracy: Tsit5 at the default 1e-7, Bosh3 at 1e-5 and looser when muscles pull), a fixed-step or an adaptive one (:func:`musculax.simulate`);
+    accuracy: Tsit5 at the default 1e-7, Bosh3 at 1e-5 and looser when muscles pull), a fixed-step or an
+    adaptive one (:func:`musculax.simulate`);
     ``accuracy``: the adaptive tolerance (default :data:`DEFAULT_ACCURACY`), ``dt`` then the output
     interval; a fixed-step integrator steps ``dt``. ``wrap_forces``: how wrapped muscles pull (:func:`musculax.load_osim`; "opensim", the
     default, as OpenSim does). Returns ``(states path, tendon-force path)``.

@@ -85,6 +85,10 @@ PAIRS = {"tsit5": ("Tsit5", 6), "dopri5": ("Dopri5", 6), "bosh3": ("Bosh3", 3)}
 ADAPTIVE = tuple(PAIRS)
 #: ``accuracy`` from which :func:`default_pair` takes Bosh3 (module docstring)
 LOOSE_ACCURACY = 1e-5
+#: PI step-size controller coefficients (module docstring)
+PCOEFF, ICOEFF = 0.4, 0.3
+#: attempted steps per solve when the caller gives no ``max_steps``
+DEFAULT_MAX_STEPS = 100_000
 
 
 def default_pair(accuracy, muscle_driven: bool) -> str:
@@ -97,10 +101,6 @@ def default_pair(accuracy, muscle_driven: bool) -> str:
         return "bosh3" if float(accuracy) >= LOOSE_ACCURACY else "tsit5"
     except (TypeError, ValueError, jax.errors.ConcretizationTypeError):
         return "tsit5"
-#: PI step-size controller coefficients (module docstring)
-PCOEFF, ICOEFF = 0.4, 0.3
-#: attempted steps per solve when the caller gives no ``max_steps``
-DEFAULT_MAX_STEPS = 100_000
 
 
 @jax.tree_util.register_dataclass
