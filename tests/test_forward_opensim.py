@@ -138,7 +138,8 @@ def test_forward_matches_opensim_manager(name, tmp_path):
                                    np.column_stack([knots(T), values])))
         s0 = mx.State(q[0], qd[0], a[0], fl[0])
         if name in ACCURACY:   # states every DT_OUT, error-controlled steps in between
-            tr = mx.simulate(model, s0, dt=DT_OUT, n_steps=len(q) - 1, controls=str(ctl), accuracy=ACCURACY[name])
+            tr = mx.simulate(model, s0, dt=DT_OUT, n_steps=len(q) - 1, controls=str(ctl), accuracy=ACCURACY[name],
+                             outputs=False)   # (no tendon forces: their evaluation would compile another copy)
             how, stride = f"Tsit5 accuracy {ACCURACY[name]} ({int(tr.stats.n_evals)} evaluations)", 1
         else:
             tr = mx.simulate(model, s0, dt=DT, n_steps=n_steps, controls=str(ctl))
