@@ -127,8 +127,8 @@ STEP_SCRIPT = textwrap.dedent("""
     import sys
     import jax, jax.numpy as jnp
     import musculax as mx
-    if sys.argv[1] == "arm":
-        m, u = mx.models.arm(inertial=False), None
+    if sys.argv[1].startswith("arm"):
+        m, u = mx.models.arm(inertial=sys.argv[1] == "arm_inertial"), None
         s0 = mx.State(jnp.array([0.6, 1.0]), jnp.zeros(2))
     else:  # a muscle-driven OpenSim model
         m = mx.load_osim(sys.argv[1], warn=False)
@@ -139,17 +139,18 @@ STEP_SCRIPT = textwrap.dedent("""
 """)
 
 
-@pytest.mark.parametrize("which", ["arm", "leg6dof9musc"])
+@pytest.mark.parametrize("which", ["arm", "arm_inertial", "leg6dof9musc"])
 def test_step_loop_is_one_compiled_function(which):
     """With musculax's XLA:CPU defaults the RK4 loop in ``simulate`` runs as one compiled function (XLA:CPU's
-    small-while-loop hoisting) for the massless example arm and for leg6dof9musc driven by its muscles: the
-    step holds no library call (the small Cholesky and tridiagonal solves are unrolled, small body-wrench
-    pull-backs are elementwise), no sort (conditional path points are ordered by counting) and no batched
-    three-operand contraction (the skeleton's J_mqᵀ M J_mq is one GEMM), and fits the byte threshold.
-    docs/BENCHMARKS.md: 21 -> 6 us and 124 -> 40 us per step. In a child process, as XLA reads its flags
-    once; where the jaxlib is outside the measured window the defaults are not applied and nothing is
-    claimed."""
-    arg = "arm" if which == "arm" else str(MODELS / f"{which}.osim")
+    small-while-loop hoisting) for the example arm, massless and with its muscles' mass points (torque-driven:
+    its four stages are one scan body, so the step holds one copy of the model's program), and for
+    leg6dof9musc driven by its muscles: the step holds no library call (the small Cholesky and tridiagonal
+    solves are unrolled, small body-wrench pull-backs are elementwise), no sort (conditional path points are
+    ordered by counting) and no batched three-operand contraction (the skeleton's J_mqᵀ M J_mq is one GEMM),
+    and fits the byte threshold. docs/BENCHMARKS.md: 21 -> 6 us, 69 -> 15 us (inertial arm) and 124 -> 40 us
+    per step. In a child process, as XLA reads its flags once; where the jaxlib is outside the measured
+    window the defaults are not applied and nothing is claimed."""
+    arg = which if which.startswith("arm") else str(MODELS / f"{which}.osim")
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS")}
     out = subprocess.run([sys.executable, "-c", STEP_SCRIPT, arg], capture_output=True, text=True, check=True,
                          env=env).stdout.split()

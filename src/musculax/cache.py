@@ -51,8 +51,10 @@ XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
 #: 300-400 kB, so it fits the default since session 14 (arm26's lengths and muscle-driven step hoist
 #: the same loops at 400 kB as at 1 MB); 1 MB also fits the loops of the programs with physiological
 #: muscle mass on wrapped paths (session 12: ``mass_matrix`` and ``forward_dynamics`` 1.25x and 1.33x
-#: faster, 2.6x and 1.35x slower to compile; docs/BENCHMARKS.md), so it is not the default. (It also fits
-#: the example arm's inertial RK4 step: 12 us, but 11.7 s to compile against 2.8 s.)
+#: faster, 2.6x and 1.35x slower to compile; docs/BENCHMARKS.md), so it is not the default. (The example
+#: arm's inertial RK4 step fits 400 kB since its four stages are one scan body: 15 us and 2.4 s to compile;
+#: written out, four copies fitted only at 1 MB and compiled in 11.7 s; with 4 mass points per muscle
+#: they fitted 400 kB and took 17.8 s.)
 XLA_CPU_LONG_RUNS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1000000"
 #: jaxlib versions [low, high) on which those flags were measured. XLA aborts on a flag it does not
 #: know, so another version gets XLA's own defaults until the flags are checked there.

@@ -78,8 +78,8 @@ def _state_derivative(model, state: State, tau, t, controls):
     return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot), d.tendon_force
 
 
-# The integrators evaluate the derivative at several places of one program (RK4's four stages;
-# diffrax's initial-step choice, first stage and stage loop; the outputs). As a nested jit it is
+# The integrators evaluate the derivative at several places of one program (diffrax's initial-step
+# choice, first stage and stage loop; the outputs; RK4's stages are one scan body, one place). As a nested jit it is
 # traced and lowered once per program instead of once per place (arm26's wrapped paths: ~5 s each);
 # XLA still compiles every call site.
 _derivative = jax.jit(_state_derivative)
