@@ -10,10 +10,10 @@ column per muscle) beside it (``<out>_tendon_forces.sto``).
 
 Defaults: adaptive, error-controlled steps (Tsit5 at the default accuracy, Bosh3 with muscles at 1e-5 and
 looser: :func:`musculax.integrators.adaptive.default_pair`; OpenSim's Manager is error-controlled too) at
-accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt`` (:data:`DEFAULT_DT`) seconds. A fixed step is not a safe default: OpenSim's own paths have jumps
-(arm26's TRIlong moment arm jumps by 7.8 mm where its three-wrap path switches), which a fixed
-step crosses with a first-order error (RK4 at 1e-4 s: 5.4e-4 rad RMS against the Manager at
-1e-9 over 0.5 s; adaptive at 1e-8: 3.6e-8; tests/test_forward_opensim.py). A fixed-step
+accuracy :data:`DEFAULT_ACCURACY`, states written every ``dt`` (:data:`DEFAULT_DT`) seconds. A fixed step is
+not a safe default: OpenSim's own paths have jumps (arm26's TRIlong moment arm jumps by 7.8 mm where its
+three-wrap path switches), which a fixed step crosses with a first-order error (RK4 at 1e-4 s: 5.4e-4 rad RMS
+against the Manager at 1e-9 over 0.5 s; adaptive at 1e-8: 3.6e-8; tests/test_forward_opensim.py). A fixed-step
 ``integrator`` (rk4, semi_implicit_euler) takes steps of ``dt`` instead.
 """
 
