@@ -245,8 +245,9 @@ def test_loose_accuracy_picks_bosh3_for_muscle_driven_runs(tug, pendulum):
     assert float(np.abs(np.asarray(d.q) - q).max()) < 1e-6
     d, n = (mx.simulate(pendulum, start(), dt=DT, n_steps=N, accuracy=1e-4, **kw) for kw in ({}, {"integrator": "tsit5"}))
     np.testing.assert_array_equal(np.asarray(d.q), np.asarray(n.q))
-    assert [check_run(model, None, 10, acc, None, muscle_driven=md)[0]
-            for acc, md in ((1e-5, True), (9.9e-6, True), (1e-2, False))] == ["bosh3", "tsit5", "tsit5"]
+    torque_driven = mx.State(s0.q, s0.qd)
+    assert [check_run(model, None, 10, acc, None, st)[0]
+            for acc, st in ((1e-5, s0), (9.9e-6, s0), (1e-2, torque_driven))] == ["bosh3", "tsit5", "tsit5"]
 
 
 def test_simulate_command_accuracy(tug, tmp_path, capsys):

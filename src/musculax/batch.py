@@ -127,8 +127,7 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
         ``dt``; ``stats`` fields are (B,). A trajectory that runs out of ``max_steps`` raises
         :class:`~musculax.errors.IntegrationError` naming it and the time it reached.
     """
-    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps,
-                                                muscle_driven=getattr(state0, "activation", None) is not None)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps, state0)
     if dtype is not None:
         model = model.astype(dtype)
     dt_ = model.body_mass.dtype

@@ -79,9 +79,9 @@ def _state_derivative(model, state: State, tau, t, controls):
 
 
 # The integrators evaluate the derivative at several places of one program (diffrax's initial-step
-# choice, first stage and stage loop; the outputs; RK4's stages are one scan body, one place). As a nested jit it is
-# traced and lowered once per program instead of once per place (arm26's wrapped paths: ~5 s each);
-# XLA still compiles every call site.
+# choice, first stage and stage loop; the outputs; RK4's stages are one scan body, one place). As a
+# nested jit it is traced and lowered once per program instead of once per place (arm26's wrapped
+# paths: ~5 s each); XLA still compiles every call site.
 _derivative = jax.jit(_state_derivative)
 
 
@@ -239,12 +239,13 @@ def check_state(model, state0: State) -> State:
     return s0
 
 
-def check_run(model, integrator, n_steps, accuracy=None, max_steps=None, muscle_driven=False):
+def check_run(model, integrator, n_steps, accuracy=None, max_steps=None, state0=None):
     """Host-side checks of the run arguments; returns ``(integrator, accuracy, max_steps)`` with the
     adaptive defaults filled in (``integrator=None``: RK4, or :func:`.adaptive.default_pair` of an
-    ``accuracy`` given: Bosh3 for a ``muscle_driven`` run at 1e-5 and looser, else Tsit5;
-    an adaptive integrator without ``accuracy``: 1e-3, OpenSim's default)."""
+    ``accuracy`` given: Bosh3 for a muscle-driven run, ``state0`` with an activation, at 1e-5 and
+    looser, else Tsit5; an adaptive integrator without ``accuracy``: 1e-3, OpenSim's default)."""
     if integrator is None:
+        muscle_driven = getattr(state0, "activation", None) is not None
         integrator = "rk4" if accuracy is None else default_pair(accuracy, muscle_driven)
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; choose from {INTEGRATORS}")
@@ -334,17 +335,16 @@ def simulate(
     arrays and model arrays. Batches of controls or parameters, on several devices:
     :mod:`musculax.batch`.
 
-    ``integrator``: ``"rk4"`` (the default) or ``"semi_implicit_euler"`` at fixed steps of ``dt``,
-    or an adaptive pair ``"tsit5"``, ``"dopri5"``, ``"bosh3"`` (:mod:`.adaptive`; ``accuracy`` alone
-    picks Bosh3 for a muscle-driven run at 1e-5 and looser, else Tsit5: :func:`.adaptive.default_pair`): steps chosen for the error tolerance ``accuracy`` (default
-    1e-3, OpenSim's; what it means there), the states saved every ``dt`` seconds as with fixed
-    steps, and ``Trajectory.stats`` counting derivative evaluations, accepted and rejected steps.
-    ``max_steps`` (default 100 000) bounds its attempted steps; a solve that runs out raises
-    :class:`~musculax.errors.IntegrationError` naming the time reached. ``accuracy`` or
-    ``max_steps`` with a fixed-step integrator, and ``accuracy`` ≤ 0, raise ``ValueError``.
+    ``integrator``: ``"rk4"`` (the default) or ``"semi_implicit_euler"`` at fixed steps of ``dt``, or an
+    adaptive pair ``"tsit5"``, ``"dopri5"``, ``"bosh3"`` (:mod:`.adaptive`; ``accuracy`` alone picks Bosh3 for
+    a muscle-driven run at 1e-5 and looser, else Tsit5: :func:`.adaptive.default_pair`): steps chosen for the
+    error tolerance ``accuracy`` (default 1e-3, OpenSim's; what it means there), the states saved every ``dt``
+    seconds as with fixed steps, and ``Trajectory.stats`` counting derivative evaluations, accepted and
+    rejected steps. ``max_steps`` (default 100 000) bounds its attempted steps; a solve that runs out raises
+    :class:`~musculax.errors.IntegrationError` naming the time reached. ``accuracy`` or ``max_steps`` with a
+    fixed-step integrator, and ``accuracy`` ≤ 0, raise ``ValueError``.
     """
-    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps,
-                                                muscle_driven=getattr(state0, "activation", None) is not None)
+    integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps, state0)
     dt_ = model.body_mass.dtype
     s0 = check_state(model, state0)
     tau_arr, tau_fn = check_controls(model, tau, n_steps, dt_)
