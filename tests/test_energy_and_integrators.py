@@ -73,13 +73,14 @@ def rel(a, b):
     return float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))
 
 
-def test_gradient_through_simulation_matches_finite_differences():
-    # reverse mode through the scan; straight muscles keep the compile small (the path-point
-    # chain's gradients are tested in test_viapoints.py)
+@pytest.mark.parametrize("integrator", ["semi_implicit_euler", "rk4"])
+def test_gradient_through_simulation_matches_finite_differences(integrator):
+    # reverse mode through the scan (the derivative rematerialized per stage); straight muscles keep
+    # the compile small (the path-point chain's gradients are tested in test_viapoints.py)
     arm_model = mx.models.arm(path_points=False, mass_points=3)
 
     def loss(tau):
-        tr = mx.simulate(arm_model, mx.State(jnp.array([0.3, 0.6]), jnp.zeros(2)), tau, dt=4e-3, n_steps=50, integrator="semi_implicit_euler")
+        tr = mx.simulate(arm_model, mx.State(jnp.array([0.3, 0.6]), jnp.zeros(2)), tau, dt=4e-3, n_steps=50, integrator=integrator)
         return jnp.sum(tr.q[-1] ** 2)
 
     # one compiled program: the gradient at tau, and the values at the shifted inputs for the differences
@@ -90,6 +91,28 @@ def test_gradient_through_simulation_matches_finite_differences():
     fd = jnp.array([(value_and_grad(tau + h * e)[0] - value_and_grad(tau - h * e)[0]) / (2 * h) for e in jnp.eye(2)])
     # central differences: truncation O(h²) ~ 1e-10 relative plus rounding ~1e-11/h
     assert rel(g, fd) < 1e-7
+
+
+def test_muscle_driven_gradient_reverse_equals_forward_mode():
+    """Reverse mode through muscle-driven RK4 (each stage's derivative rematerialized, its transpose in the
+    reverse loop) against forward mode through the same steps, which neither rematerializes nor
+    transposes: the same derivative of the same computation, so equal to rounding (1e-12). With respect
+    to the initial coordinates and the excitations (held constant, the Hill muscles' activation and fibre
+    states between them). The fibres start equilibrated at ``q0``; the loss is finite."""
+    arm_model = mx.models.arm(path_points=False, mass_points=3)
+    q0, u = jnp.array([0.4, 0.9]), jnp.array([0.6, 0.1, 0.3, 0.8, 0.2])
+    s0 = mx.initial_state(arm_model, q=q0)
+
+    def loss(q0, u):
+        tr = mx.simulate(arm_model, mx.State(q0, s0.qd, s0.activation, s0.fiber), None, dt=1e-3, n_steps=30,
+                         controls=u, integrator="rk4")
+        return jnp.sum(tr.q[-1] ** 2) + jnp.sum(tr.fiber[-1] ** 2)
+
+    assert np.isfinite(loss(q0, u))
+    rev = jax.jit(jax.grad(loss, (0, 1)))(q0, u)
+    fwd = jax.jit(jax.jacfwd(loss, (0, 1)))(q0, u)
+    for r, f in zip(rev, fwd):
+        assert rel(r, f) < 1e-12
 
 
 def test_bad_arguments():

@@ -42,10 +42,17 @@ import jax
 #:   400 kB (the default since session 14) leg6dof9musc's muscle-driven step fits (its loop body is
 #:   300-360 kB: 124 -> 40 us), and so do more of arm26's wrapping loops (its muscle-driven step
 #:   740 -> 484 us, lengths and moment arms 1.7x), for 1-4 s more compile on those programs.
+#: * no YNNPACK library fusions (an empty ``xla_cpu_experimental_ynn_fusion_type``): jaxlib 0.10 hands
+#:   some small matrix products to YNNPACK, a library call that keeps the loop around it from being
+#:   one compiled function (the reverse step loop of an RK4 gradient: 112 -> 31 ms with the per-stage
+#:   rematerialization of :mod:`.integrators`), and is no faster on these sizes (Rajagopal2016's
+#:   batched forward dynamics 270 -> 161 us per state, leg6dof9musc's lengths and moment arms
+#:   28.5 -> 12.4 us; docs/BENCHMARKS.md, session 17).
 #:
 #: Outputs agree to rounding.
 XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
-                    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=400000")
+                    "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=400000",
+                    "--xla_cpu_experimental_ynn_fusion_type=")
 #: For long runs on one state, opt in with ``XLA_FLAGS="…"`` set to this before ``import musculax``
 #: (the other default is still added). One several-wrap pass of arm26's TRIlong with its J_Lq is
 #: 300-400 kB, so it fits the default since session 14 (arm26's lengths and muscle-driven step hoist

@@ -83,6 +83,14 @@ def _state_derivative(model, state: State, tau, t, controls):
 # nested jit it is traced and lowered once per program instead of once per place (arm26's wrapped
 # paths: ~5 s each); XLA still compiles every call site.
 _derivative = jax.jit(_state_derivative)
+# What a fixed step differentiates through (reverse mode): the derivative's linearization is not
+# stored but recomputed from its inputs, so a step saves a few states per stage and the reverse
+# loop reads those instead of the model's intermediates (hundreds of arrays per stage, each one a
+# copy per step). The rematerialization is per stage, not per step: rematerializing the whole step
+# made the reverse loop too large for XLA:CPU to run as one compiled function (its RK4 gradient
+# 49 -> 31 ms, docs/BENCHMARKS.md session 17). ``prevent_cse=False``: the call sits inside scans,
+# which keep XLA from merging the recomputation into the forward pass.
+_derivative_remat = jax.checkpoint(_derivative, prevent_cse=False)
 
 
 def derivative(model, state: State, tau=None, t=0.0, controls=None) -> State:
@@ -98,7 +106,7 @@ def _axpy(a, x: State, y: State) -> State:
 
 def _euler(model, t, state: State, inputs: Callable, dt):
     tau, u = inputs(t, state)
-    k, T = _derivative(model, state, tau, t, u)
+    k, T = _derivative_remat(model, state, tau, t, u)
     qd1 = state.qd + dt * k.qd
     step = lambda x, v: None if x is None else x + dt * v  # noqa: E731
     return State(state.q + dt * qd1, qd1, step(state.activation, k.activation), step(state.fiber, k.fiber)), T
@@ -107,7 +115,7 @@ def _euler(model, t, state: State, inputs: Callable, dt):
 def _rk4(model, t, state: State, inputs: Callable, dt):
     def f(tt, s):
         tau, u = inputs(tt, s)
-        return _derivative(model, s, tau, tt, u)
+        return _derivative_remat(model, s, tau, tt, u)
 
     # the four stages as one scan body (rk4_step's docstring: why)
     def stage(carry, cw):
@@ -156,8 +164,7 @@ def _rollout_states(model, s0: State, tau_arr, ctl: Controls, dt, t0, n_steps, i
     step_fn = STEPS[integrator]
     extra = int(bool(outputs) and s0.activation is not None)
 
-    @jax.checkpoint  # reverse mode stores only the state per step and recomputes the step (less memory traffic)
-    def step(s, k):
+    def step(s, k):   # reverse mode: the derivative is rematerialized per stage (_derivative_remat)
         t = t0 + k * dt
         if tau_fn is not None:
             tau_of = lambda tt, st: tau_fn(tt, st.q, st.qd)  # noqa: E731
