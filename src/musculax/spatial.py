@@ -27,7 +27,9 @@ def axis_angle(axis, angle):
     s = jnp.sin(angle)[..., None, None]
     c = jnp.cos(angle)[..., None, None]
     eye = jnp.eye(3, dtype=k.dtype)
-    return eye + s * k + (1.0 - c) * mm(k, k)
+    # [a]² = a aᵀ − (a·a) I: 9 products instead of a 3×3 matrix product
+    kk = axis[..., :, None] * axis[..., None, :] - jnp.sum(axis * axis, -1)[..., None, None] * eye
+    return eye + s * k + (1.0 - c) * kk
 
 
 #: contractions up to this length are unrolled into elementwise products and sums (XLA fuses those into
@@ -86,6 +88,20 @@ def adjoint(r, p):
     top = jnp.concatenate([r, z], -1)
     bot = jnp.concatenate([mm(skew(p), r), r], -1)
     return jnp.concatenate([top, bot], -2)
+
+
+def cross_columns(a, m):
+    """``a × m_j`` for every column of ``m``: (…, 3) and (…, 3, n) → (…, 3, n)."""
+    a0, a1, a2 = a[..., 0, None], a[..., 1, None], a[..., 2, None]
+    m0, m1, m2 = m[..., 0, :], m[..., 1, :], m[..., 2, :]
+    return jnp.stack([a1 * m2 - a2 * m1, a2 * m0 - a0 * m2, a0 * m1 - a1 * m0], -2)
+
+
+def adjoint_apply(r, p, x):
+    """``Ad_E x`` for twist columns ``x`` (…, 6, n) without forming the 6×6 matrix: ``(R ω, p × R ω + R ν)``.
+    A third of :func:`adjoint`'s product's arithmetic (its zero block and ``[p] R`` are not multiplied out)."""
+    w = mm(r, x[..., :3, :])
+    return jnp.concatenate([w, cross_columns(p, w) + mm(r, x[..., 3:, :])], -2)
 
 
 def ad(phi):

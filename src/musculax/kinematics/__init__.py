@@ -29,7 +29,8 @@ class Kinematics:
     Position stage: ``R`` (nb,3,3) and ``p`` (nb,3) body → world; ``jac`` (nb,6,nq) with
     ``twist = jac @ q̇``; ``q_all`` (nf,) all coordinates and ``jac_all`` (nf,nq) ``= ∂q_all/∂q``;
     ``ad`` (nb,6,6) ``Ad_{T_i⁻¹}`` (parent twist → child coordinates) and ``sq`` (nb,6,nq) the
-    joint's own twist Jacobian, kept for the velocity stage.
+    joint's own twist Jacobian, and ``joint_s`` (nb,6,6) the joints' motion subspaces, kept for the
+    velocity stage.
     Velocity stage (``None`` before it): ``twist`` (nb,6) ``(ω, ν)`` in body coordinates;
     ``bias`` (nb,6) ``= J̇_mq q̇``; ``qd_all`` (nf,); ``qdd_all`` (nf,) ``q̈_all`` at ``q̈ = 0``
     (the last two serve path points that move with dependent coordinates).
@@ -42,6 +43,7 @@ class Kinematics:
     jac_all: jax.Array
     ad: jax.Array
     sq: jax.Array
+    joint_s: jax.Array
     twist: jax.Array | None = None
     bias: jax.Array | None = None
     qd_all: jax.Array | None = None
@@ -157,18 +159,22 @@ def kinematics_position(model, q) -> Kinematics:
     # child body in parent body: T = X Q C⁻¹
     CiR, Cip = spatial.inverse(model.child_frame_R, model.child_frame_p)
     TR, Tp = spatial.compose(*spatial.compose(model.parent_frame_R, model.parent_frame_p, QR, Qp), CiR, Cip)
-    Ad = spatial.adjoint(*spatial.inverse(TR, Tp))  # parent twist -> child coords
-    Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)  # joint frame M -> child coords
-    Sq = spatial.mm(spatial.mm(Ad_C, S), dtheta)  # (nb, 6, nq)
-    TRp, Tpp, Adp, Sqp = map(_pad, (TR, Tp, Ad, Sq))
+    IR, Ip = spatial.inverse(TR, Tp)
+    Ad = spatial.adjoint(IR, Ip)  # parent twist -> child coords (the velocity stage's sweep)
+    # S_q = Ad_C S ∂θ/∂q (nb, 6, nq), Ad_C the joint frame M -> child coords; S is block diagonal
+    # (angular columns, linear columns), and both products are applied, not multiplied out
+    Sdt = jnp.concatenate([spatial.mm(S[:, :3, :3], dtheta[:, :3]), spatial.mm(S[:, 3:, 3:], dtheta[:, 3:])], -2)
+    Sq = spatial.adjoint_apply(model.child_frame_R, model.child_frame_p, Sdt)
+    TRp, Tpp, IRp, Ipp, Sqp = map(_pad, (TR, Tp, IR, Ip, Sq))
 
     def level(pv, idx):
         Rp, pp, Jp = pv
-        return spatial.mm(Rp, TRp[idx]), spatial.matvec(Rp, Tpp[idx]) + pp, spatial.mm(Adp[idx], Jp) + Sqp[idx]
+        return (spatial.mm(Rp, TRp[idx]), spatial.matvec(Rp, Tpp[idx]) + pp,
+                spatial.adjoint_apply(IRp[idx], Ipp[idx], Jp) + Sqp[idx])
 
     root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, q.dtype), jnp.zeros((6, nq), q.dtype))
     R, p, J = _sweep(model, level, root)
-    return Kinematics(R, p, J, qa, ja, Ad, Sq)
+    return Kinematics(R, p, J, qa, ja, Ad, Sq, S)
 
 
 def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
@@ -182,9 +188,8 @@ def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
     qd = jnp.asarray(qd, q.dtype)
     nb = model.nb
     qda, qdda = _coordinate_rates(model, q, qd)
-    th, thd, thdd = evaluate_rates(model.spatial_map, kin.q_all, qda, qdda)
-    # the joint subspace S is recomputed from θ (cheap, and XLA shares it with the position stage)
-    _, _, Sj = joint_transform(model.rot_axes, model.trans_axes, th.reshape(nb, 6))
+    _, thd, thdd = evaluate_rates(model.spatial_map, kin.q_all, qda, qdda)
+    Sj = kin.joint_s
     Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)
     psid = spatial.matvec(Ad_C, joint_bias(Sj, thd.reshape(nb, 6), thdd.reshape(nb, 6)))
     tw = jnp.einsum("bjq,q->bj", kin.jac, qd)

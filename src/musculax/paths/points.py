@@ -38,7 +38,9 @@ def body_points(kin, body, local) -> PointSet:
     """
     R = kin.R[body]
     x = spatial.matvec(R, local) + kin.p[body]
-    jac = spatial.mm(spatial.mm(R, spatial.gamma(local)), kin.jac[body])
+    Jb = kin.jac[body]
+    # R Γ(x) J = R (J_ν − x × J_ω), the columns' cross products instead of the (3, 6) product with Γ
+    jac = spatial.mm(R, Jb[..., 3:, :] - spatial.cross_columns(local, Jb[..., :3, :]))
     bias = None
     if kin.twist is not None:
         bias = spatial.point_bias_acceleration(R, local, kin.twist[body], kin.bias[body])
