@@ -123,3 +123,26 @@ def test_small_float32_products_are_unrolled_and_float64_ones_are_xla_dots():
         np.testing.assert_array_equal(np.asarray(out64), np.asarray(jnp.matmul(x, y) if y.ndim == 3 else
                                                                       jnp.einsum("...ij,...j->...i", x, y)))
         assert "dot_general" in str(jax.make_jaxpr(f)(jnp.asarray(x), jnp.asarray(y)))
+
+
+def test_adjoint_action_and_rodrigues_without_matrix_products():
+    """The products the kinematics apply instead of forming matrices, against the matrices (NumPy):
+    ``adjoint_apply`` = ``Ad_E x`` with the 6×6 adjoint built from its definition, ``cross_columns`` = column-wise
+    ``a × m``, and ``axis_angle`` = the rotation matrix exponential ``expm([a] θ)`` (SciPy); 1e-14."""
+    from scipy.linalg import expm
+
+    from musculax import spatial
+
+    rng = np.random.default_rng(11)
+    n = 5
+    axis = rng.normal(size=(n, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    ang, p, x = rng.uniform(-3, 3, n), rng.normal(size=(n, 3)), rng.normal(size=(n, 6, 4))
+    sk = lambda a: np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
+    R = np.stack([expm(sk(a) * t) for a, t in zip(axis, ang)])
+    np.testing.assert_allclose(spatial.axis_angle(jnp.asarray(axis), jnp.asarray(ang)), R, rtol=0, atol=1e-14)
+    Ad = np.stack([np.block([[r, np.zeros((3, 3))], [sk(pp) @ r, r]]) for r, pp in zip(R, p)])
+    np.testing.assert_allclose(spatial.adjoint_apply(jnp.asarray(R), jnp.asarray(p), jnp.asarray(x)), Ad @ x,
+                               rtol=0, atol=1e-13)
+    np.testing.assert_allclose(spatial.cross_columns(jnp.asarray(p), jnp.asarray(x[:, :3])),
+                               np.cross(p[:, :, None], x[:, :3], axis=1), rtol=0, atol=1e-14)
