@@ -99,7 +99,8 @@ def cross_columns(a, m):
 
 def adjoint_apply(r, p, x):
     """``Ad_E x`` for twist columns ``x`` (…, 6, n) without forming the 6×6 matrix: ``(R ω, p × R ω + R ν)``.
-    A third of :func:`adjoint`'s product's arithmetic (its zero block and ``[p] R`` are not multiplied out)."""
+    Two thirds of the arithmetic of :func:`adjoint`'s matrix times ``x`` (its zero block and ``[p] R`` are
+    never multiplied out)."""
     w = mm(r, x[..., :3, :])
     return jnp.concatenate([w, cross_columns(p, w) + mm(r, x[..., 3:, :])], -2)
 
