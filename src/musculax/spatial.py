@@ -82,14 +82,6 @@ def inverse(r, p):
     return rt, -matvec(rt, p)
 
 
-def adjoint(r, p):
-    """Twist adjoint ``Ad_E`` (…, 6, 6): ``[Ad_E φ] = E [φ] E⁻¹``."""
-    z = jnp.zeros_like(r)
-    top = jnp.concatenate([r, z], -1)
-    bot = jnp.concatenate([mm(skew(p), r), r], -1)
-    return jnp.concatenate([top, bot], -2)
-
-
 def cross_columns(a, m):
     """``a × m_j`` for every column of ``m``: (…, 3) and (…, 3, n) → (…, 3, n)."""
     a0, a1, a2 = a[..., 0, None], a[..., 1, None], a[..., 2, None]
@@ -98,9 +90,8 @@ def cross_columns(a, m):
 
 
 def adjoint_apply(r, p, x):
-    """``Ad_E x`` for twist columns ``x`` (…, 6, n) without forming the 6×6 matrix: ``(R ω, p × R ω + R ν)``.
-    Two thirds of the arithmetic of :func:`adjoint`'s matrix times ``x`` (its zero block and ``[p] R`` are
-    never multiplied out)."""
+    """``Ad_E x`` for twist columns ``x`` (…, 6, n), ``[Ad_E φ] = E [φ] E⁻¹``: ``(R ω, p × R ω + R ν)``. The 6×6
+    matrix ``((R, 0), ([p] R, R))`` is never formed: two thirds of its product's arithmetic."""
     w = mm(r, x[..., :3, :])
     return jnp.concatenate([w, cross_columns(p, w) + mm(r, x[..., 3:, :])], -2)
 
@@ -113,12 +104,6 @@ def ad(phi):
     return jnp.concatenate(
         [jnp.concatenate([sw, z], -1), jnp.concatenate([sv, sw], -1)], -2
     )
-
-
-def gamma(x):
-    """``Γ(x) = ([x]ᵀ I)`` (…, 3, 6): body-fixed point velocity ``R Γ(x) φ`` (METHOD §2)."""
-    eye = jnp.broadcast_to(jnp.eye(3, dtype=x.dtype), x.shape[:-1] + (3, 3))
-    return jnp.concatenate([jnp.swapaxes(skew(x), -1, -2), eye], -1)
 
 
 def spatial_inertia(mass, com, inertia_com):

@@ -28,9 +28,9 @@ class Kinematics:
 
     Position stage: ``R`` (nb,3,3) and ``p`` (nb,3) body → world; ``jac`` (nb,6,nq) with
     ``twist = jac @ q̇``; ``q_all`` (nf,) all coordinates and ``jac_all`` (nf,nq) ``= ∂q_all/∂q``;
-    ``ad`` (nb,6,6) ``Ad_{T_i⁻¹}`` (parent twist → child coordinates) and ``sq`` (nb,6,nq) the
-    joint's own twist Jacobian, and ``joint_s`` (nb,6,6) the joints' motion subspaces, kept for the
-    velocity stage.
+    ``inv_R`` (nb,3,3), ``inv_p`` (nb,3) the transform ``T_i⁻¹`` whose adjoint maps a parent twist to child
+    coordinates, ``sq`` (nb,6,nq) the joint's own twist Jacobian and ``joint_s`` (nb,6,6) the joints' motion
+    subspaces, kept for the velocity stage.
     Velocity stage (``None`` before it): ``twist`` (nb,6) ``(ω, ν)`` in body coordinates;
     ``bias`` (nb,6) ``= J̇_mq q̇``; ``qd_all`` (nf,); ``qdd_all`` (nf,) ``q̈_all`` at ``q̈ = 0``
     (the last two serve path points that move with dependent coordinates).
@@ -41,7 +41,8 @@ class Kinematics:
     jac: jax.Array
     q_all: jax.Array
     jac_all: jax.Array
-    ad: jax.Array
+    inv_R: jax.Array
+    inv_p: jax.Array
     sq: jax.Array
     joint_s: jax.Array
     twist: jax.Array | None = None
@@ -159,8 +160,7 @@ def kinematics_position(model, q) -> Kinematics:
     # child body in parent body: T = X Q C⁻¹
     CiR, Cip = spatial.inverse(model.child_frame_R, model.child_frame_p)
     TR, Tp = spatial.compose(*spatial.compose(model.parent_frame_R, model.parent_frame_p, QR, Qp), CiR, Cip)
-    IR, Ip = spatial.inverse(TR, Tp)
-    Ad = spatial.adjoint(IR, Ip)  # parent twist -> child coords (the velocity stage's sweep)
+    IR, Ip = spatial.inverse(TR, Tp)  # Ad_{T⁻¹}: parent twist -> child coords
     # S_q = Ad_C S ∂θ/∂q (nb, 6, nq), Ad_C the joint frame M -> child coords; S is block diagonal
     # (angular columns, linear columns), and both products are applied, not multiplied out
     Sdt = jnp.concatenate([spatial.mm(S[:, :3, :3], dtheta[:, :3]), spatial.mm(S[:, 3:, 3:], dtheta[:, 3:])], -2)
@@ -174,7 +174,7 @@ def kinematics_position(model, q) -> Kinematics:
 
     root = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, q.dtype), jnp.zeros((6, nq), q.dtype))
     R, p, J = _sweep(model, level, root)
-    return Kinematics(R, p, J, qa, ja, Ad, Sq, S)
+    return Kinematics(R, p, J, qa, ja, IR, Ip, Sq, S)
 
 
 def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
@@ -189,17 +189,16 @@ def kinematics_velocity(model, kin: Kinematics, q, qd) -> Kinematics:
     nb = model.nb
     qda, qdda = _coordinate_rates(model, q, qd)
     _, thd, thdd = evaluate_rates(model.spatial_map, kin.q_all, qda, qdda)
-    Sj = kin.joint_s
-    Ad_C = spatial.adjoint(model.child_frame_R, model.child_frame_p)
-    psid = spatial.matvec(Ad_C, joint_bias(Sj, thd.reshape(nb, 6), thdd.reshape(nb, 6)))
+    jb = joint_bias(kin.joint_s, thd.reshape(nb, 6), thdd.reshape(nb, 6))
+    psid = spatial.adjoint_apply(model.child_frame_R, model.child_frame_p, jb[..., None])[..., 0]
     tw = jnp.einsum("bjq,q->bj", kin.jac, qd)
     psi = jnp.einsum("bjq,q->bj", kin.sq, qd)
     tp = tw - psi  # Ad_{T⁻¹} φ_par
     c = psid - spatial.matvec(spatial.ad(psi), tp)
-    Adp, cp = _pad(kin.ad), _pad(c)
+    IRp, Ipp, cp = _pad(kin.inv_R), _pad(kin.inv_p), _pad(c)
 
     def level(pv, idx):
-        return (spatial.matvec(Adp[idx], pv[0]) + cp[idx],)
+        return (spatial.adjoint_apply(IRp[idx], Ipp[idx], pv[0][..., None])[..., 0] + cp[idx],)
 
     (a,) = _sweep(model, level, (jnp.zeros(6, q.dtype),))
     return dataclasses.replace(kin, twist=tw, bias=a, qd_all=qda, qdd_all=qdda)
