@@ -250,6 +250,7 @@ def _opensim_cyl_tangents(o, i, r, sigma, far, long_wrap, constrained):
 #: OpenSim WrapCylinder's tangent-point adjustment (paths with several PathWraps): restarts, tolerance
 _ADJUST_ITERATIONS = 100
 _TANGENCY = 0.1 * np.pi / 180.0      # rad
+_COS_TANGENCY = float(np.cos(_TANGENCY))
 _SPIRAL_SEGMENT = 0.002              # m, OpenSim's wrap polyline segment length
 
 
@@ -292,13 +293,17 @@ def _spiral_adjust(o, i, t1, t2, r, long_wrap, mode="scan"):
 
     def slide(p, tp, w):
         # slope mismatch of p → tp against tp → w, and the axial level where p → w passes tp's line
-        a_ = jnp.arccos(jnp.clip(_safe_unit(tp - p, jnp.zeros(3))[2], -1.0, 1.0))
-        b_ = jnp.arccos(jnp.clip(_safe_unit(w - tp, jnp.zeros(3))[2], -1.0, 1.0))
+        # OpenSim compares the slopes' angles to the axis, |acos(z_a) − acos(z_b)| > 0.1°; both angles lie
+        # in [0, π], so that is cos(a − b) = z_a z_b + sin a sin b < cos 0.1° (two square roots, no arccos:
+        # the slide runs up to 101 restarts per cylinder per pass)
+        za = jnp.clip(_safe_unit(tp - p, jnp.zeros(3))[2], -1.0, 1.0)
+        zb = jnp.clip(_safe_unit(w - tp, jnp.zeros(3))[2], -1.0, 1.0)
+        cos_ab = za * zb + jnp.sqrt(jnp.maximum(1.0 - za * za, 0.0)) * jnp.sqrt(jnp.maximum(1.0 - zb * zb, 0.0))
         d = w - p
         dxy = jnp.sum(d[:2] * d[:2])
         sstar = jnp.sum((tp[:2] - p[:2]) * d[:2]) / jnp.where(dxy > _TINY, dxy, 1.0)
         zstar = p[2] + sstar * d[2]
-        ok = (jnp.abs(a_ - b_) > _TANGENCY) & (dxy > _TINY) & (jnp.abs(w[2] - p[2]) > _TINY)
+        ok = (jax.lax.stop_gradient(cos_ab) < _COS_TANGENCY) & (dxy > _TINY) & (jnp.abs(w[2] - p[2]) > _TINY)
         return ok, jnp.where(ok, tp[2] + 1.5 * (zstar - tp[2]), tp[2])
 
     def body(c, _):
