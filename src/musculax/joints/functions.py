@@ -348,11 +348,16 @@ def build_table(entries, n_in: int) -> FunctionTable:
 
 
 # ------------------------------------------------------------- evaluation
+#: a segment index counts the breaks at or below x (S − 1 of them), so it is always one of the S segments:
+#: the gathers need no out-of-bounds fill (jnp.take_along_axis's default adds masks to every one)
+_IN_BOUNDS = "promise_in_bounds"
+
+
 def _factor_values(table: FunctionTable, xf):
     """Value, first and second derivative of every factor at inputs ``xf`` (n_out, P)."""
     seg = jnp.sum(xf[..., None] >= table.breaks, axis=-1)
-    a = jnp.take_along_axis(table.anchors, seg[..., None], axis=-1)[..., 0]
-    c = jnp.take_along_axis(table.coeffs, seg[..., None, None], axis=-2)[..., 0, :]
+    a = jnp.take_along_axis(table.anchors, seg[..., None], axis=-1, mode=_IN_BOUNDS)[..., 0]
+    c = jnp.take_along_axis(table.coeffs, seg[..., None, None], axis=-2, mode=_IN_BOUNDS)[..., 0, :]
     u = xf - a
     D = c.shape[-1] - 1
     k = jnp.arange(D + 1, dtype=u.dtype)
@@ -396,8 +401,8 @@ def _general_factors(table: FunctionTable, xf):
 
 def _poly_values(breaks, anchors, coeffs, xf):
     seg = jnp.sum(xf[..., None] >= breaks, axis=-1)
-    a = jnp.take_along_axis(anchors, seg[..., None], axis=-1)[..., 0]
-    c = jnp.take_along_axis(coeffs, seg[..., None, None], axis=-2)[..., 0, :]
+    a = jnp.take_along_axis(anchors, seg[..., None], axis=-1, mode=_IN_BOUNDS)[..., 0]
+    c = jnp.take_along_axis(coeffs, seg[..., None, None], axis=-2, mode=_IN_BOUNDS)[..., 0, :]
     u = xf - a
     D = c.shape[-1] - 1
     v = c[..., D]

@@ -224,8 +224,8 @@ def _wrap_ranges_and_bodies(model, order):
     active-first permutation, None: model order)."""
     rng, body = model.wrap_range, model.path_body
     if order is not None:
-        rng = jnp.take_along_axis(rng, order[:, None, :], axis=2)
-        body = jnp.take_along_axis(body, order, axis=1)
+        rng = jnp.take_along_axis(rng, order[:, None, :], axis=2, mode="promise_in_bounds")  # a permutation
+        body = jnp.take_along_axis(body, order, axis=1, mode="promise_in_bounds")
     return rng, body
 
 
@@ -308,7 +308,8 @@ def _active_first(model, active):
     order = _stable_partition(active)
 
     def take(a):
-        return None if a is None else jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1)
+        return None if a is None else jnp.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), axis=1,
+                                                          mode="promise_in_bounds")  # a permutation
 
     return take, order
 

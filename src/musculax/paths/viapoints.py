@@ -210,7 +210,7 @@ def _locate(seg: Segments, alpha):
 def _take(a, j):
     """``a[m, j[m, k]]`` for a (nm, P, …) and j (nm, K)."""
     idx = j.reshape(j.shape + (1,) * (a.ndim - 2))
-    return jnp.take_along_axis(a, idx, axis=1)
+    return jnp.take_along_axis(a, idx, axis=1, mode="promise_in_bounds")  # j ≤ P−2 by construction: no fill masks
 
 
 def viapoint_mass_points(mask, alpha, pts, xd=None, jacobian=True):
