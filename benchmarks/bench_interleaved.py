@@ -4,8 +4,9 @@ On a shared VM the speed of the same program moves by up to 2× within minutes, 
 session measures; runs of one version after the other then compare the machine, not the code. Here one
 long-lived child process per version compiles every case once, and the parent asks them in turn, case by
 case and repetition by repetition, to run one timed call: each repetition of a case on both versions is
-seconds apart. Report: the median per version and the ratio of the medians, plus the largest difference
-between the two versions' outputs (the change should not move them, or only by rounding).
+seconds apart. Report: the median per version and the ratio of the medians, the largest difference
+between the two versions' outputs (the change should not move them, or only by rounding), and each
+version's first call (trace, compile, run; the two workers start one after the other).
 
 Cases (per-unit times: a state of a batch, or a step of a trajectory):
 
@@ -13,7 +14,7 @@ Cases (per-unit times: a state of a batch, or a step of a trajectory):
 * ``leg_rk4``, ``legp_rk4``: leg6dof9musc's, without and with physiological muscle mass;
 * ``arm26_fd``, ``leg_fd``, ``legp_fd``, ``raj_fd``: public ``forward_dynamics`` over 1000 random states;
 * ``trilong_lengths``, ``arm26_lengths``: public ``muscle_lengths`` over 200 states (arm26's TRIlong, three
-  wraps; all six muscles).
+  wraps; all six muscles); ``arm26_moment_arms``: public ``lengths_and_moment_arms`` over 200 states.
 
     taskset -c 1 .venv/bin/python benchmarks/bench_interleaved.py --baseline-rev HEAD~1 [--cases a,b] [--reps 15]
 """
@@ -34,7 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 CASES = ("arm_rk4", "arm_massless_rk4", "leg_rk4", "legp_rk4", "arm26_fd", "leg_fd", "legp_fd", "raj_fd",
-         "trilong_lengths", "arm26_lengths")
+         "trilong_lengths", "arm26_lengths", "arm26_moment_arms")
 
 WORKER = textwrap.dedent("""
     import json, sys, time, warnings
@@ -75,6 +76,9 @@ WORKER = textwrap.dedent("""
             from musculax.paths import muscle_subset
             return lengths(muscle_subset(osim("arm26"), [0]))
         if c == "arm26_lengths": return lengths(osim("arm26"))
+        if c == "arm26_moment_arms":
+            f, args, n = lengths(osim("arm26"))
+            return (lambda m, q: mx.lengths_and_moment_arms(m, q)[1]), args, n
         raise ValueError(c)
 
     built = {}
@@ -140,13 +144,14 @@ def main(argv=None):
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", d], capture_output=True)
     print(f"baseline {rev}; {a.reps} alternating repetitions per case; µs per state or step (median)")
-    print("| case | previous | this | speed-up | largest output difference (relative) |")
-    print("|---|---:|---:|---:|---:|")
+    print("| case | previous | this | speed-up | largest output difference (relative) | first call, previous / this (s) |")
+    print("|---|---:|---:|---:|---:|---:|")
     for c in cases:
         o, n = np.median(times[("old", c)]), np.median(times[("new", c)])
         x, y = np.asarray(info_new[c]["out"]), np.asarray(info_old[c]["out"])
         diff = float(np.max(np.abs(x - y)) / max(np.max(np.abs(y)), 1e-300)) if x.shape == y.shape else float("nan")
-        print(f"| {c} | {o:.2f} | {n:.2f} | {o / n:.2f}× | {diff:.1e} |")
+        print(f"| {c} | {o:.2f} | {n:.2f} | {o / n:.2f}× | {diff:.1e} | "
+              f"{info_old[c]['first_s']:.1f} / {info_new[c]['first_s']:.1f} |")
 
 
 if __name__ == "__main__":

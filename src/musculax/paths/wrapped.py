@@ -53,6 +53,21 @@ from ..wrapping.muscle_path import _frame, force_line_length, single_wrap_length
 
 
 # ------------------------------------------------------------------- groups
+def _over_group(f, in_axes, *args):
+    """``jax.vmap(f, in_axes)(*args)`` over a wrap group's muscles; a group of one muscle calls ``f`` on its row.
+
+    Why: vmap's batching rules retrace every loop and conditional of the wrapping iteration (recursively,
+    and once more per level of ``jvp``/``vmap`` inside), seconds of tracing per group, for a batch of one
+    (arm26: TRIlong and BIClong are groups of one).
+    """
+    axes = in_axes if isinstance(in_axes, (tuple, list)) else (in_axes,) * len(args)
+    n = {jnp.shape(jax.tree_util.tree_leaves(a)[0])[0] for a, ax in zip(args, axes) if ax == 0}
+    if n != {1}:
+        return jax.vmap(f, in_axes)(*args)
+    rows = [jax.tree_util.tree_map(lambda x: x[0], a) if ax == 0 else a for a, ax in zip(args, axes)]
+    return jax.tree_util.tree_map(lambda o: o[None], f(*rows))
+
+
 def _groups(model, mode=None):
     """Static ``(kinds, quadrants, mode, muscle index array)`` per wrap group (optionally one mode)."""
     return [(k, q, md, np.asarray(ix)) for k, q, md, ix in model.wrap_groups if mode in (None, md)]
@@ -176,8 +191,8 @@ def wrapped_lengths(model, pts, L, JL, seg=None, with_lines=False, JS=None):
                 jl = _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
             return Li, sg, jl, js, fl
 
-        Li, si, jl, js, fl = jax.vmap(one, (0, None if JY is None else 0, 0, 0, 0, 0, 0))(Y, JY, mask, rng, dims,
-                                                                                          sid, nb)
+        Li, si, jl, js, fl = _over_group(one, (0, None if JY is None else 0, 0, 0, 0, 0, 0), Y, JY, mask, rng, dims,
+                                         sid, nb)
         L = L.at[ix].set(Li)
         if JL is not None:
             JL = JL.at[ix].set(jl)
@@ -197,14 +212,14 @@ def force_line_lengths(model, pts, L, lines, speed=False):
     ``speed``: of its lengthening speed)."""
     for (kinds, _, _, ix), (_, fl) in zip(_groups(model), lines):
         Y = _inputs(model, pts, ix, len(kinds))[0]
-        L = L.at[ix].set(jax.vmap(lambda f, y: force_line_length(f, y, speed))(fl, Y))
+        L = L.at[ix].set(_over_group(lambda f, y: force_line_length(f, y, speed), 0, fl, Y))
     return L
 
 
 def _exact_positions(model, pts, kinds, quads, ix):
     Y, _, _, mask, rng = _inputs(model, pts, ix, len(kinds))
     g, dims, sid = _geometry(model, kinds, quads, ix)
-    return jax.vmap(lambda *a: g(*a)[2])(Y, mask, rng, dims, sid, model.mp_alpha[ix])
+    return _over_group(lambda *a: g(*a)[2], 0, Y, mask, rng, dims, sid, model.mp_alpha[ix])
 
 
 def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian=True):
@@ -233,7 +248,7 @@ def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian=True
         return xk, Jk, jax.jvp(dh, (jnp.zeros(()),), (jnp.ones(()),))[1]
 
     args = (Y, JY, mask, rng, dims, sid, model.mp_alpha[ix]) + ((Yd, bY) if vel else ())
-    return jax.vmap(one)(*args)
+    return _over_group(one, 0, *args)
 
 
 # ------------------------------------------------------------------ learned
