@@ -26,13 +26,14 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import textwrap
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from benchmarks.suite import _baseline_worktree  # noqa: E402
 MODELS = ROOT.parent / "shared" / "models"
 CASES = ("arm_rk4", "arm_massless_rk4", "leg_rk4", "legp_rk4", "arm26_fd", "leg_fd", "legp_fd", "raj_fd",
          "trilong_lengths", "arm26_lengths", "arm26_moment_arms")
@@ -127,22 +128,22 @@ def main(argv=None):
             raise SystemExit(f"unknown case {c!r}; known: {', '.join(CASES)}")
     rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", a.baseline_rev], capture_output=True,
                          text=True, check=True).stdout.strip()
-    d = tempfile.mkdtemp(prefix="musculax-baseline-")
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-f", d, rev], check=True,
-                   capture_output=True)
-    try:
-        new, info_new = _start(ROOT / "src", cases, a.models)
-        old, info_old = _start(Path(d) / "src", cases, a.models)
-        times = {(v, c): [] for v in ("new", "old") for c in cases}
-        for _ in range(a.reps):
-            for c in cases:
-                times[("new", c)].append(_ask(new, c))
-                times[("old", c)].append(_ask(old, c))
-        for p in (new, old):
-            p.stdin.close()
-            p.wait()
-    finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", d], capture_output=True)
+    workers = []
+    with _baseline_worktree(rev) as old_src:
+        try:
+            new, info_new = _start(ROOT / "src", cases, a.models)
+            workers.append(new)
+            old, info_old = _start(old_src, cases, a.models)
+            workers.append(old)
+            times = {(v, c): [] for v in ("new", "old") for c in cases}
+            for _ in range(a.reps):
+                for c in cases:
+                    times[("new", c)].append(_ask(new, c))
+                    times[("old", c)].append(_ask(old, c))
+        finally:
+            for p in workers:
+                p.stdin.close()
+                p.wait()
     print(f"baseline {rev}; {a.reps} alternating repetitions per case; µs per state or step (median)")
     print("| case | previous | this | speed-up | largest output difference (relative) | first call, previous / this (s) |")
     print("|---|---:|---:|---:|---:|---:|")
