@@ -71,6 +71,23 @@ def matvec(m, v):
     return out
 
 
+def pairwise_sum(x, axes):
+    """Sum of ``x`` over its leading ``axes`` (an int: that many leading axes) by pairwise halving.
+
+    The same sum as ``jnp.sum(x, range(axes))`` up to rounding (the halving order, error O(log n) ulps
+    instead of O(n)). Why: XLA:CPU reduces over leading axes one output element at a time, a chain of
+    dependent adds (the mass-point Gram ``Σ m_k J_kᵀ J_k`` of leg6dof9musc, 80 points of 6 × 6: 10.6 µs
+    as ``jnp.sum``, 8.3 as a dot, 2.0 halved; docs/BENCHMARKS.md, session 20); each halving is one
+    contiguous vector add that XLA fuses into the others.
+    """
+    x = x.reshape((-1,) + x.shape[axes:])
+    while x.shape[0] > 1:
+        h = x.shape[0] // 2
+        y = x[:h] + x[h:2 * h]
+        x = y if x.shape[0] % 2 == 0 else jnp.concatenate([y[:1] + x[2 * h:], y[1:]], 0)
+    return x[0]
+
+
 def compose(r1, p1, r2, p2):
     """Transform product ``E1 · E2``."""
     return mm(r1, r2), matvec(r1, p2) + p1

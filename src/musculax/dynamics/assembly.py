@@ -108,10 +108,12 @@ def muscle_mass_matrix(model, inertia):
                      + jnp.einsum("m,mji,mjl->il", c01, Jo, Ji) + jnp.einsum("m,mji,mjl->il", c01, Ji, Jo))
         else:
             m = model.mp_mass[np.asarray(rows)]
-            # one GEMM (m J)ᵀ J; no sqrt(m), whose gradient is infinite at zero muscle mass
-            A = pts.jac.reshape(-1, model.nq)
-            B = (m[..., None, None] * pts.jac).reshape(-1, model.nq)
-            M.append(B.T @ A)
+            # per point (m J)ᵀ J over its 3 rows, then a pairwise sum over the points (spatial.pairwise_sum:
+            # 4x faster than one GEMM over all rows on XLA:CPU); no sqrt(m), whose gradient is infinite at
+            # zero muscle mass
+            J = pts.jac
+            G = jnp.sum((m[..., None, None] * J)[..., :, None] * J[..., None, :], -3)
+            M.append(spatial.pairwise_sum(G, G.ndim - 2))
     return _total(M)
 
 
@@ -129,7 +131,8 @@ def muscle_bias(model, inertia):
             f.append(jnp.einsum("mji,mj->i", Jo, ro) + jnp.einsum("mji,mj->i", Ji, ri))
         else:
             m = model.mp_mass[np.asarray(rows)]
-            f.append(jnp.einsum("mk,mkji,mkj->i", m, pts.jac, g - pts.bias))
+            w = m[..., None] * (g - pts.bias)
+            f.append(spatial.pairwise_sum(jnp.sum(pts.jac * w[..., None], -2), pts.jac.ndim - 2))
     return _total(f)
 
 
