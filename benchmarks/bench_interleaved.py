@@ -12,6 +12,9 @@ Cases (per-unit times: a state of a batch, or a step of a trajectory):
 
 * ``arm_rk4``, ``arm_massless_rk4``: the example arm's RK4 step inside ``simulate`` (dt 1e-4, 1000 steps);
 * ``leg_rk4``, ``legp_rk4``: leg6dof9musc's, without and with physiological muscle mass;
+* ``leg_drive_rk4``, ``legp_drive_rk4``: leg6dof9musc muscle-driven (its muscles' state from
+  ``initial_state`` at activation 0.1, every control 0.1; dt 1e-4, 500 steps), without and with physiological
+  muscle mass;
 * ``arm26_fd``, ``leg_fd``, ``legp_fd``, ``raj_fd``: public ``forward_dynamics`` over 1000 random states;
 * ``trilong_lengths``, ``arm26_lengths``: public ``muscle_lengths`` over 200 states (arm26's TRIlong, three
   wraps; all six muscles); ``arm26_moment_arms``: public ``lengths_and_moment_arms`` over 200 states.
@@ -35,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from benchmarks.suite import _baseline_worktree  # noqa: E402
 MODELS = ROOT.parent / "shared" / "models"
-CASES = ("arm_rk4", "arm_massless_rk4", "leg_rk4", "legp_rk4", "arm26_fd", "leg_fd", "legp_fd", "raj_fd",
+CASES = ("arm_rk4", "arm_massless_rk4", "leg_rk4", "legp_rk4", "leg_drive_rk4", "legp_drive_rk4", "arm26_fd", "leg_fd", "legp_fd", "raj_fd",
          "trilong_lengths", "arm26_lengths", "arm26_moment_arms")
 
 WORKER = textwrap.dedent("""
@@ -56,6 +59,14 @@ WORKER = textwrap.dedent("""
         f = jax.jit(lambda m, s: mx.simulate(m, s, None, dt=1e-4, n_steps=steps, integrator="rk4").q)
         return f, (model, s0), steps
 
+    def drive_rk4(model, steps=500):
+        q0 = jnp.asarray(np.clip(np.asarray(model.q_default) + 0.05, np.asarray(model.q_lower), np.asarray(model.q_upper)))
+        s0 = mx.initial_state(model, q0, jnp.zeros(model.nq), 0.1 * jnp.ones(model.muscles.n))
+        u = 0.1 * jnp.ones(len(model.actuator_names))
+        f = jax.jit(lambda m, s: mx.simulate(m, s, controls=lambda t, x: u, dt=1e-4, n_steps=steps, integrator="rk4",
+                                             outputs=False).q)
+        return f, (model, s0), steps
+
     def fd(model, n=1000):
         q, qd = _states(model, n)
         q, qd = jnp.asarray(q), jnp.asarray(qd)
@@ -69,6 +80,8 @@ WORKER = textwrap.dedent("""
         if c == "arm_massless_rk4": return rk4(mx.models.arm(inertial=False))
         if c == "leg_rk4": return rk4(osim("leg6dof9musc"))
         if c == "legp_rk4": return rk4(osim("leg6dof9musc", "physiological"))
+        if c == "leg_drive_rk4": return drive_rk4(osim("leg6dof9musc"))
+        if c == "legp_drive_rk4": return drive_rk4(osim("leg6dof9musc", "physiological"))
         if c == "arm26_fd": return fd(osim("arm26"))
         if c == "leg_fd": return fd(osim("leg6dof9musc"))
         if c == "legp_fd": return fd(osim("leg6dof9musc", "physiological"))
