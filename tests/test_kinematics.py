@@ -146,3 +146,20 @@ def test_adjoint_action_and_rodrigues_without_matrix_products():
                                rtol=0, atol=1e-13)
     np.testing.assert_allclose(spatial.cross_columns(jnp.asarray(p), jnp.asarray(x[:, :3])),
                                np.cross(p[:, :, None], x[:, :3], axis=1), rtol=0, atol=1e-14)
+
+
+def test_pairwise_sum_equals_the_sum_over_leading_axes():
+    """``spatial.pairwise_sum`` (the mass-point Gram's sum) against NumPy's sum in extended precision, for
+    lengths with every remainder pattern of the halving (1, odd, even, powers of two) and 1–2 leading axes;
+    1e-15 relative (pairwise rounding, ~log₂ n ulps), and its gradient is the sum's (all ones)."""
+    from musculax import spatial
+
+    rng = np.random.default_rng(3)
+    for shape, axes in (((1, 4), 1), ((7, 3), 1), ((80, 6, 6), 1), ((64, 2), 1), ((8, 10, 6), 2), ((3, 5, 2), 2)):
+        x = rng.normal(size=shape)
+        ref = np.sum(x.astype(np.longdouble), axis=tuple(range(axes))).astype(np.float64)
+        out = np.asarray(spatial.pairwise_sum(jnp.asarray(x), axes))
+        assert out.shape == ref.shape
+        np.testing.assert_allclose(out, ref, rtol=1e-15, atol=1e-15 * np.abs(x).sum())
+    g = jax.grad(lambda y: jnp.sum(spatial.pairwise_sum(y, 1) * jnp.arange(1.0, 4.0)))(jnp.asarray(rng.normal(size=(11, 3))))
+    np.testing.assert_array_equal(np.asarray(g), np.broadcast_to(np.arange(1.0, 4.0), (11, 3)))

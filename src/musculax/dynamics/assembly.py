@@ -5,7 +5,8 @@
 with ``M_q = J_mqᵀ M_m J_mq`` and ``f_q = J_mqᵀ (f_m − M_m J̇_mq q̇)`` from the kinematics
 record; per body ``f_i = ad(φ_i)ᵀ M_i φ_i + gravity``. The muscle terms are summed over the
 inertial muscles only (``model.inertial``), one group per path kind: straight (Type I) muscles by
-five per-muscle moments of their mass distribution, the others by one GEMM over mass points.
+five per-muscle moments of their mass distribution, the others by per-point products summed pairwise
+over the mass points (:func:`..spatial.pairwise_sum`).
 Position-stage functions need only ``J``; velocity-stage ones also ``J̇ q̇``.
 """
 
