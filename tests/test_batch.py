@@ -208,3 +208,40 @@ def test_shared_controls_float32_and_bad_input():
         mx.simulate_batch(arm, s0, params={"nonsense": np.zeros(3)}, n_steps=3)
     with pytest.raises(ValueError, match=r"\(B, 2\)"):
         mx.simulate_batch(arm, mx.State(jnp.zeros(2), jnp.zeros(2)), n_steps=3)
+
+
+def test_threaded_chunks_equal_one_chunk():
+    """On one CPU device ``simulate_batch`` runs its batch as equal chunks on several threads (``threads``,
+    default one per core): per-trajectory excitations and masses, fixed-step and adaptive, B = 5 (padded to
+    6 for 2 and 3 threads), against one chunk. Each chunk is the same program for a smaller batch, which
+    XLA:CPU may vectorise differently (test_four_devices_equal_one): 1e-13 relative. The adaptive run's step
+    counts are per trajectory and must agree exactly; its step sizes are continuous functions of the error
+    estimates, so their rounding differences reach the velocities amplified (measured 2.7e-11 relative on q̇
+    and tendon forces, 1.8e-14 on q): 1e-9 there. Bad ``threads`` values are refused."""
+    arm = mx.models.arm(mass_points=4)
+    rng = np.random.default_rng(7)
+    B, n = 5, 30
+    q0 = rng.uniform(-0.5, 0.5, (B, 2)) + np.array([0.5, 1.0])
+    qd0 = rng.normal(size=(B, 2))
+    a0 = rng.uniform(0.05, 0.5, (B, arm.muscles.n))
+    s0 = _stack([mx.initial_state(arm, q0[b], qd0[b], a0[b]) for b in range(B)])
+    u = rng.uniform(0.0, 1.0, (B, n, arm.n_actuators))
+    mp = rng.uniform(0.5, 1.5, B)[:, None, None] * np.asarray(arm.mp_mass)[None]
+    for kw in (dict(dt=5e-4, n_steps=n), dict(dt=5e-3, n_steps=4, accuracy=1e-6, integrator="bosh3")):
+        ctl = u if "accuracy" not in kw else u[:, 0]
+        ref = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=1, **kw)
+        for k in (2, 3):
+            tr = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=k, **kw)
+            for f in ("q", "qd", "activation", "fiber", "tendon_force"):
+                tol = 1e-13 if "accuracy" not in kw else 1e-12 if f == "q" else 1e-9
+                np.testing.assert_allclose(np.asarray(getattr(tr, f)), np.asarray(getattr(ref, f)), rtol=tol,
+                                           atol=1e-300, err_msg=f"{f}, {k} threads, {kw}")
+            if ref.stats is not None:
+                for f in ref.stats._fields if hasattr(ref.stats, "_fields") else vars(ref.stats):
+                    np.testing.assert_array_equal(np.asarray(getattr(tr.stats, f)), np.asarray(getattr(ref.stats, f)))
+        assert float(np.abs(ref.q[:, -1] - ref.q[:, 0]).max()) > 1e-3      # the arm moves
+    assert mx.batch.cpu_threads(None, 1, 1) == 1 and mx.batch.cpu_threads(8, 3, 1) == 3
+    assert mx.batch.cpu_threads(4, 10, 2) == 1                             # several devices: sharded instead
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            mx.simulate_batch(arm, s0, controls=u, dt=5e-4, n_steps=n, threads=bad)

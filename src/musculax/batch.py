@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -57,6 +58,25 @@ def _shard(x, mesh):
     spec = PartitionSpec("batch", *([None] * (x.ndim - 1)))
     sharding = NamedSharding(mesh, spec)
     return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+
+def cpu_threads(threads, B: int, n_devices: int) -> int:
+    """How many threads :func:`simulate_batch` runs its batch on (chunks of equal size, one program each).
+
+    ``threads``: an int ≥ 1 (used as given, at most ``B``), or ``None``: on a CPU backend with one device, one
+    process and synchronous dispatch (musculax's default, :data:`.cache.SYNC_CPU_DISPATCH`: each call then
+    runs on the thread that makes it), one per core this process may use, at most ``B``; else 1. Why: one
+    vmapped program keeps about one core busy; two threads on the 2-core test machine ran the example arm's
+    batch 1.7-2.2x faster, with bitwise the same results (docs/BENCHMARKS.md, session 20)."""
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(f"threads must be a positive int or None, got {threads!r}")
+        return int(min(threads, B)) if n_devices == 1 else 1
+    if (n_devices != 1 or jax.process_count() > 1 or jax.default_backend() != "cpu"
+            or jax.config.read("jax_cpu_enable_async_dispatch")):
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(cores, B))
 
 
 def _pad(x, n):
@@ -98,7 +118,8 @@ def _per_trajectory(name, x, flag, B, n_steps, width, labels=""):
 def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: int = 1000,
                    integrator: str | None = None, t0: float = 0.0, params: dict | None = None, devices=None,
                    dtype=None, tau_batched: bool | None = None, *, controls=None, controls_batched: bool | None = None,
-                   outputs: bool = True, accuracy: float | None = None, max_steps: int | None = None) -> Trajectory:
+                   outputs: bool = True, accuracy: float | None = None, max_steps: int | None = None,
+                   threads: int | None = None) -> Trajectory:
     """B trajectories at once, sharded over ``devices`` (default all); returns a :class:`Trajectory`
     as :func:`~musculax.simulate` does, batch axis first: ``t`` (n_steps+1,) s, ``q``, ``qd``
     (B, n_steps+1, nq) and, with a muscle state, ``activation`` (B, n_steps+1, na), ``fiber``
@@ -126,6 +147,8 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
         takes its own steps (a vmapped solve runs until the last one finishes), saved every
         ``dt``; ``stats`` fields are (B,). A trajectory that runs out of ``max_steps`` raises
         :class:`~musculax.errors.IntegrationError` naming it and the time it reached.
+      threads: on one CPU device, the batch runs as this many equal chunks on as many threads
+        (default: one per core; :func:`cpu_threads`); the same results as one chunk, bit for bit.
     """
     integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps, state0)
     if dtype is not None:
@@ -164,13 +187,32 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
 
     mesh = device_mesh(devices)
     n_dev = mesh.devices.size
-    pad = (-B) % n_dev
-    sh = lambda x: _shard(_pad(x, pad), mesh)  # noqa: E731
-    if ctl_batched:
-        ctl = dataclasses.replace(ctl, values=sh(ctl.values))
-    out = _batched(model, jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr),
-                   ctl, tuple(sh(v) for v in values), dt, t0, n_steps, integrator, tau_fn, tau_batched,
-                   bool(ctl_batched), names, outputs, accuracy, max_steps)
+    k = cpu_threads(threads, B, n_dev)
+    parts = n_dev * k
+    pad = (-B) % parts
+    call = lambda s, tau_, ctl_, vals: _batched(  # noqa: E731
+        model, s, tau_, ctl_, vals, dt, t0, n_steps, integrator, tau_fn, tau_batched, bool(ctl_batched), names,
+        outputs, accuracy, max_steps)
+    if k == 1:
+        sh = lambda x: _shard(_pad(x, pad), mesh)  # noqa: E731
+        ctl_s = dataclasses.replace(ctl, values=sh(ctl.values)) if ctl_batched else ctl
+        out = call(jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr), ctl_s,
+                   tuple(sh(v) for v in values))
+    else:
+        # equal chunks (one compiled program), each run by its own thread: with synchronous dispatch a call
+        # executes on its caller's thread, so the chunks run on separate cores at once
+        n = (B + pad) // k
+        cut = lambda x, i: _pad(x, pad)[i * n:(i + 1) * n]  # noqa: E731
+
+        def chunk(i):
+            ctl_i = dataclasses.replace(ctl, values=cut(ctl.values, i)) if ctl_batched else ctl
+            return jax.block_until_ready(call(jax.tree_util.tree_map(lambda x: cut(x, i), s0),
+                                              cut(tau_arr, i) if tau_batched else jnp.asarray(tau_arr), ctl_i,
+                                              tuple(cut(v, i) for v in values)))
+
+        with ThreadPoolExecutor(k) as ex:
+            res = list(ex.map(chunk, range(k)))
+        out = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *res)
     if jax.process_count() > 1:
         out = jax.tree_util.tree_map(lambda x: multihost_utils.process_allgather(x, tiled=True), out)
     states, T, stats, ok = jax.tree_util.tree_map(lambda x: x[:B], out)
