@@ -241,6 +241,7 @@ def test_threaded_chunks_equal_one_chunk():
                     np.testing.assert_array_equal(np.asarray(getattr(tr.stats, f)), np.asarray(getattr(ref.stats, f)))
         assert float(np.abs(ref.q[:, -1] - ref.q[:, 0]).max()) > 1e-3      # the arm moves
     assert mx.batch.cpu_threads(None, 1, 1) == 1 and mx.batch.cpu_threads(8, 3, 1) == 3
+    assert mx.batch.cpu_threads(None, mx.batch.MIN_CHUNK - 1, 1) == 1        # small batches: one program
     assert mx.batch.cpu_threads(4, 10, 2) == 1                             # several devices: sharded instead
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="threads"):

@@ -13,6 +13,12 @@ its arguments or from the environment variables JAX reads, e.g. ``JAX_COORDINATO
 ``JAX_NUM_PROCESSES``, ``JAX_PROCESS_ID``). Each device then takes its slice of the global batch,
 and each process gets the full result back.
 
+On one CPU device the batch runs as equal chunks (of at least :data:`MIN_CHUNK`) on one thread per
+core (:func:`cpu_threads`, ``threads=``): musculax makes JAX's CPU dispatch synchronous, so each
+chunk's program runs on the thread that calls it and the chunks run on separate cores at once (one
+vmapped program keeps about one core busy). Results agree with one chunk to rounding
+(tests/test_batch.py).
+
 Throughput in float32: ``dtype=jnp.float32`` casts the model and the states (docs/BENCHMARKS.md
 reports the error against float64).
 """
@@ -60,14 +66,20 @@ def _shard(x, mesh):
     return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
 
 
+#: by default a chunk holds at least this many trajectories: a smaller batch stays one program (little
+#: to gain, and its results stay those of the one vmapped program: adaptive runs amplify the rounding
+#: differences of another batch size, ~1e-10 relative)
+MIN_CHUNK = 8
+
+
 def cpu_threads(threads, B: int, n_devices: int) -> int:
     """How many threads :func:`simulate_batch` runs its batch on (chunks of equal size, one program each).
 
     ``threads``: an int ≥ 1 (used as given, at most ``B``), or ``None``: on a CPU backend with one device, one
     process and synchronous dispatch (musculax's default, :data:`.cache.SYNC_CPU_DISPATCH`: each call then
-    runs on the thread that makes it), one per core this process may use, at most ``B``; else 1. Why: one
-    vmapped program keeps about one core busy; two threads on the 2-core test machine ran the example arm's
-    batch 1.7-2.2x faster, with bitwise the same results (docs/BENCHMARKS.md, session 20)."""
+    runs on the thread that makes it), one per core this process may use, at most ``B // MIN_CHUNK``; else 1.
+    Why: one vmapped program keeps about one core busy; two threads on the 2-core test machine ran the
+    example arm's batch 1.7-2x faster, with the same results to rounding (docs/BENCHMARKS.md, session 20)."""
     if threads is not None:
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
             raise ValueError(f"threads must be a positive int or None, got {threads!r}")
@@ -76,7 +88,7 @@ def cpu_threads(threads, B: int, n_devices: int) -> int:
             or jax.config.read("jax_cpu_enable_async_dispatch")):
         return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cores, B))
+    return max(1, min(cores, B // MIN_CHUNK))
 
 
 def _pad(x, n):
@@ -148,7 +160,8 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
         ``dt``; ``stats`` fields are (B,). A trajectory that runs out of ``max_steps`` raises
         :class:`~musculax.errors.IntegrationError` naming it and the time it reached.
       threads: on one CPU device, the batch runs as this many equal chunks on as many threads
-        (default: one per core; :func:`cpu_threads`); the same results as one chunk, bit for bit.
+        (default: one per core, chunks of at least :data:`MIN_CHUNK`; :func:`cpu_threads`); the same results as
+        one chunk to rounding.
     """
     integrator, accuracy, max_steps = check_run(model, integrator, n_steps, accuracy, max_steps, state0)
     if dtype is not None:
