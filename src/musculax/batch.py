@@ -206,25 +206,24 @@ def simulate_batch(model, state0: State, tau=None, dt: float = 1e-3, n_steps: in
     call = lambda s, tau_, ctl_, vals: _batched(  # noqa: E731
         model, s, tau_, ctl_, vals, dt, t0, n_steps, integrator, tau_fn, tau_batched, bool(ctl_batched), names,
         outputs, accuracy, max_steps)
+    # the per-trajectory inputs, padded once: (state, tau or None, controls' values or None, params)
+    per = (jax.tree_util.tree_map(lambda x: _pad(x, pad), s0), _pad(tau_arr, pad) if tau_batched else None,
+           _pad(ctl.values, pad) if ctl_batched else None, tuple(_pad(v, pad) for v in values))
+
+    def run(f):
+        """``_batched`` on the per-trajectory inputs mapped by ``f`` (a shard or a chunk)."""
+        s, tau_, cv, vals = jax.tree_util.tree_map(f, per)
+        return call(s, jnp.asarray(tau_arr) if tau_ is None else tau_,
+                    dataclasses.replace(ctl, values=cv) if ctl_batched else ctl, vals)
+
     if k == 1:
-        sh = lambda x: _shard(_pad(x, pad), mesh)  # noqa: E731
-        ctl_s = dataclasses.replace(ctl, values=sh(ctl.values)) if ctl_batched else ctl
-        out = call(jax.tree_util.tree_map(sh, s0), sh(tau_arr) if tau_batched else jnp.asarray(tau_arr), ctl_s,
-                   tuple(sh(v) for v in values))
+        out = run(lambda x: _shard(x, mesh))
     else:
         # equal chunks (one compiled program), each run by its own thread: with synchronous dispatch a call
         # executes on its caller's thread, so the chunks run on separate cores at once
         n = (B + pad) // k
-        cut = lambda x, i: _pad(x, pad)[i * n:(i + 1) * n]  # noqa: E731
-
-        def chunk(i):
-            ctl_i = dataclasses.replace(ctl, values=cut(ctl.values, i)) if ctl_batched else ctl
-            return jax.block_until_ready(call(jax.tree_util.tree_map(lambda x: cut(x, i), s0),
-                                              cut(tau_arr, i) if tau_batched else jnp.asarray(tau_arr), ctl_i,
-                                              tuple(cut(v, i) for v in values)))
-
         with ThreadPoolExecutor(k) as ex:
-            res = list(ex.map(chunk, range(k)))
+            res = list(ex.map(lambda i: jax.block_until_ready(run(lambda x: x[i * n:(i + 1) * n])), range(k)))
         out = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *res)
     if jax.process_count() > 1:
         out = jax.tree_util.tree_map(lambda x: multihost_utils.process_allgather(x, tiled=True), out)
