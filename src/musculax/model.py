@@ -320,6 +320,9 @@ class Model:
     info: tuple = _static(default=())  # free-form (key, value) pairs for summary()
     # which special path points occur ("conditional", "moving"): the path code skips what is absent
     path_flags: tuple = _static(default=())
+    # the moving points, as flat indices m·P + k into the (nm, P) point arrays (ascending): only these
+    # evaluate their functions and add to the points' Jacobians and J̇ q̇
+    moving_points: tuple = _static(default=())
     # Type II mass points: "analytic" (supplement eqs. 1–21) or "autodiff" of the closed form (METHOD §5.2)
     mass_point_method: str = _static(default="analytic")
     # Type III: ((kinds, quadrants, mode, muscle indices), …) one group per static surface variant
@@ -771,6 +774,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     mhi = np.full((nm, P, 3), np.inf)
     mfn = [(0.0, [])] * (nm * P * 3)  # constant 0 for fixed and padded points
     flags = set()
+    moving_flat = []
     coord_range = {c.name: (float(c.range[0]), float(c.range[1])) for c in coords}
     alpha = np.zeros((nm, K))
     mpm = np.zeros((nm, K))
@@ -808,6 +812,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
             pm[mi, k] = True
             if isinstance(pt, MovingPathPoint):
                 moving[k] = True
+                moving_flat.append(mi * P + k)
                 flags.add("moving")
                 pflags.add("moving")
                 pl[mi, k] = _vec(pt.frame_translation, 3, f"{label} frame_translation")
@@ -993,6 +998,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
         parent_tuple=tuple(int(x) for x in parent),
         info=tuple(info) + tuple(act_info),
         path_flags=tuple(sorted(flags)),
+        moving_points=tuple(moving_flat),
         **act_fields,
     )
     _check_paths(model)

@@ -105,6 +105,7 @@ def muscle_subset(model, rows):
         muscle_kinds=tuple(model.muscle_kinds[i] for i in rows),
         muscle_points=tuple(model.muscle_points[i] for i in rows),
         muscle_point_flags=tuple(model.muscle_point_flags[i] for i in rows),
+        moving_points=tuple(pos[f // P0] * P + f % P0 for f in model.moving_points if f // P0 in pos),
         inertial=tuple(pos[i] for i in model.inertial if i in pos),
         wrap_groups=tuple(groups), path_flags=tuple(sorted(flags)),
     )
@@ -112,31 +113,42 @@ def muscle_subset(model, rows):
 
 # ------------------------------------------------------------------ path points
 def _moving_locations(model, kin: Kinematics):
-    """Body-frame locations of all path points and their derivatives (moving points, METHOD §5.2 ext.).
+    """Body-frame locations of all path points and the moving points' derivatives (METHOD §5.2 ext.).
 
     A moving point's location is ``l = l₀ + R_F f(c)``, ``f_a`` a function of
     the coordinate ``c_a = clamp(q_all[i_a], lo_a, hi_a)`` (OpenSim clamps to the
-    coordinate's range: outside it the point stands still). Returns ``l`` (nm,P,3) m,
-    ``∂l/∂q`` (nm,P,3,nq), and with the kinematics' velocity stage ``l̇`` (nm,P,3) and ``l̈``
-    at ``q̈ = 0`` (nm,P,3) (else ``None``). Fixed points have ``R_F = 0``: ``l = l₀`` and all
-    derivatives vanish.
+    coordinate's range: outside it the point stands still). Only the ``M`` moving points
+    (``model.moving_points``, static) are evaluated. Returns ``l`` (nm,P,3) m for all points, and
+    for the moving ones ``∂l/∂q`` (M,3,nq) and, with the kinematics' velocity stage, ``l̇`` (M,3)
+    and ``l̈`` at ``q̈ = 0`` (M,3) (else ``None``).
     """
     nm, P = model.path_body.shape
-    i = model.path_move_coord
+    k = np.asarray(model.moving_points, np.int64)
+    flat = lambda a: a.reshape((nm * P,) + a.shape[2:])[k]  # noqa: E731  (M, …)
+    i = flat(model.path_move_coord)
+    lo, hi = flat(model.path_move_lower), flat(model.path_move_upper)
     qa = kin.q_all[i]
-    inside = (qa >= model.path_move_lower) & (qa <= model.path_move_upper)
-    c = jnp.clip(qa, model.path_move_lower, model.path_move_upper)
+    inside = (qa >= lo) & (qa <= hi)
+    c = jnp.clip(qa, lo, hi)
     vel = kin.qd_all is not None
     cd = jnp.where(inside, kin.qd_all[i], 0.0) if vel else jnp.zeros_like(c)
     cdd = jnp.where(inside, kin.qdd_all[i], 0.0) if vel else jnp.zeros_like(c)
-    f, df, fd, fdd = (v.reshape(nm, P, 3) for v in
-                      evaluate_univariate(model.path_move_fn, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
-    dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (nm,P,3,nq)
-    Rf = model.path_move_R
-    loc = model.path_location + spatial.matvec(Rf, f)
+    table = take_rows(model.path_move_fn, (k[:, None] * 3 + np.arange(3)).reshape(-1))
+    f, df, fd, fdd = (v.reshape(-1, 3) for v in
+                      evaluate_univariate(table, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
+    dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (M,3,nq)
+    Rf = flat(model.path_move_R)
+    loc = model.path_location.reshape(nm * P, 3).at[k].add(spatial.matvec(Rf, f)).reshape(nm, P, 3)
     if not vel:
         return loc, Rf @ dfdq, None, None
     return loc, Rf @ dfdq, spatial.matvec(Rf, fd), spatial.matvec(Rf, fdd)
+
+
+def _at_moving(model, x, dx):
+    """``x`` (nm, P, …) with ``dx`` (M, …) added at the moving points."""
+    nm, P = x.shape[:2]
+    k = np.asarray(model.moving_points, np.int64)
+    return x.reshape((nm * P,) + x.shape[2:]).at[k].add(dx).reshape(x.shape)
 
 
 def path_activity(model, kin: Kinematics):
@@ -179,12 +191,16 @@ def _path_kinematics(model, kin: Kinematics):
     if "moving" in model.path_flags:
         loc, dloc, locd, locdd = _moving_locations(model, kin)
         pts = body_points(kin, b, loc)
+        nm, P = b.shape
+        k = np.asarray(model.moving_points, np.int64)
+        Rk = R.reshape(nm * P, 3, 3)[k]
         bias, xd = None, None
         if vel:
             tw = kin.twist[b]
-            bias = pts.bias + spatial.matvec(R, 2.0 * jnp.cross(tw[..., :3], locd) + locdd)
-            xd = spatial.point_velocity(R, loc, tw) + spatial.matvec(R, locd)
-        pts = PointSet(pts.x, pts.jac + R @ dloc, bias)
+            twk = tw.reshape(nm * P, 6)[k]
+            bias = _at_moving(model, pts.bias, spatial.matvec(Rk, 2.0 * jnp.cross(twk[..., :3], locd) + locdd))
+            xd = _at_moving(model, spatial.point_velocity(R, loc, tw), spatial.matvec(Rk, locd))
+        pts = PointSet(pts.x, _at_moving(model, pts.jac, Rk @ dloc), bias)
     else:
         pts = body_points(kin, b, model.path_location)
         xd = spatial.point_velocity(R, model.path_location, kin.twist[b]) if vel else None
@@ -403,7 +419,9 @@ def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, rout
         G, Gs = back(jnp.ones_like(L))
         J, gb = _pull_back(kin, b, loc, G)
         if dloc is not None:
-            J = J + jnp.einsum("mpi,mpiq->mq", gb, dloc)
+            nm, P = b.shape
+            k = np.asarray(model.moving_points, np.int64)
+            J = J.at[k // P].add(jnp.einsum("ki,kiq->kq", gb.reshape(nm * P, 3)[k], dloc))
         if wrap:
             J = J + _pull_back(kin, bs, ls, Gs)[0]
         return J
