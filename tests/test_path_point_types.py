@@ -177,6 +177,29 @@ def test_length_jacobian_routes_against_autodiff_of_lengths(results):
     assert np.max(np.abs(ref["JL"])) > 1e-2  # not vacuous
 
 
+def test_muscle_subsets_keep_their_moving_points(model, states):
+    """Only the moving points evaluate their functions (``model.moving_points``, flat indices into the
+    (nm, P) point arrays); a muscle subset renumbers them for its own rows and padding. Path points,
+    ``J``, ``J̇ q̇`` and ``J_Lq`` of subsets whose rows and point count differ from the full model's (checked
+    against autodiff above) equal the full model's rows: the same operations on the same numbers, 1e-14."""
+    from musculax.paths import muscle_subset
+    q, qd = states
+    m = model.muscle_names
+    assert len(model.moving_points) == 5 and "moving" in model.path_flags   # one in each of 5 muscles
+    full = jax.jit(jax.vmap(_analytic, in_axes=(None, 0, 0)))(model, q, qd)
+    for rows in ([m.index("mov")], [m.index("cond"), m.index("multi")], [m.index("multi")]):
+        sub = muscle_subset(model, rows)
+        assert sub.path_mask.shape[1] < model.path_mask.shape[1] or rows[0] > 0   # renumbered
+        assert len(sub.moving_points) == sum(1 for f in model.moving_points if f // model.path_mask.shape[1] in rows)
+        ours = jax.jit(jax.vmap(_analytic, in_axes=(None, 0, 0)))(sub, q, qd)
+        P = sub.path_mask.shape[1]
+        for key in ("x", "jac", "bias", "L", "JL", "JLr", "kjac", "kbias"):
+            a, b = np.asarray(ours[key]), np.asarray(full[key])[:, rows]
+            if key in ("x", "jac", "bias"):
+                b = b[:, :, :P]
+            assert rel_err(a, b) < 1e-14, (rows, key)
+
+
 def test_inactive_point_is_padding(model, results):
     ours = results[0]
     m = model.muscle_names
