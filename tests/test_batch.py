@@ -213,7 +213,8 @@ def test_shared_controls_float32_and_bad_input():
 def test_threaded_chunks_equal_one_chunk():
     """On one CPU device ``simulate_batch`` runs its batch as equal chunks on several threads (``threads``,
     default one per core): per-trajectory excitations and masses, fixed-step and adaptive, B = 5 (padded to
-    6 for 2 and 3 threads), against one chunk. Each chunk is the same program for a smaller batch, which
+    6 for 2 threads: two chunks of 3, the last holding the padding), against one chunk (each chunk size is
+    another compiled program: one size is tested, ~15 s each). Each chunk is the same program for a smaller batch, which
     XLA:CPU may vectorise differently (test_four_devices_equal_one): 1e-13 relative. The adaptive run's step
     counts are per trajectory and must agree exactly; its step sizes are continuous functions of the error
     estimates, so their rounding differences reach the velocities amplified (measured 2.7e-11 relative on q̇
@@ -230,7 +231,7 @@ def test_threaded_chunks_equal_one_chunk():
     for kw in (dict(dt=5e-4, n_steps=n), dict(dt=5e-3, n_steps=4, accuracy=1e-6, integrator="bosh3")):
         ctl = u if "accuracy" not in kw else u[:, 0]
         ref = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=1, **kw)
-        for k in (2, 3):
+        for k in (2,):
             tr = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=k, **kw)
             for f in ("q", "qd", "activation", "fiber", "tendon_force"):
                 tol = 1e-13 if "accuracy" not in kw else 1e-12 if f == "q" else 1e-9

@@ -1,0 +1,155 @@
+"""Where a compiled program's time goes, by source line: XLA:CPU kernel times from a ``jax.profiler`` trace,
+each kernel charged to the musculax line that emitted it (the HLO's stack-frame tables).
+
+    PYTHONPATH=src .venv/bin/python benchmarks/profile_kernels.py --model leg6dof9musc [--batch 1000] [--depth 1]
+
+Profiles the muscle-driven derivative (all four pipeline stages: ``pipeline.forward`` with the muscle state,
+controls 0.2) vmapped over ``--batch`` random states of an OpenSim model in ``../shared/models``. Times are
+exclusive (a kernel nested in a loop or call is not counted again in its parent), per call of the program,
+summed over the kernels of each line; "?" collects the kernels XLA made without a source location (layout
+copies, loop bookkeeping). Pin it to a core (``taskset -c 0``); the proportions are what to read, the trace
+itself slows the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import re
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def source_of(hlo_text: str):
+    """``name -> "file:line(function) < caller …"`` for the ops of a compiled module's text."""
+    sec, cur = {}, None
+    for line in hlo_text.splitlines():
+        s = line.strip()
+        if s in ("FileNames", "FunctionNames", "FileLocations", "StackFrames"):
+            cur, sec[s] = s, {}
+        elif cur and s[:1].isdigit():
+            k, v = s.split(" ", 1)
+            sec[cur][int(k)] = v
+        elif cur and s.startswith("HloModule"):
+            cur = None
+    if "StackFrames" not in sec:
+        return lambda name, depth=1: "?"
+    files = {k: v.strip('"').split("/musculax/", 1)[-1] for k, v in sec["FileNames"].items()}
+    funcs = {k: v.strip('"') for k, v in sec["FunctionNames"].items()}
+    locs, frames = {}, {}
+    for k, v in sec["FileLocations"].items():
+        d = dict(re.findall(r"(\w+)=(\d+)", v))
+        locs[k] = f"{files[int(d['file_name_id'])]}:{d['line']}({funcs[int(d['function_name_id'])]})"
+    for k, v in sec["StackFrames"].items():
+        d = dict(re.findall(r"(\w+)=(\d+)", v))
+        frames[k] = (int(d["file_location_id"]), int(d["parent_frame_id"]))
+    op_frame = dict(re.findall(r"%([\w.\-]+) = .*?stack_frame_id=(\d+)", hlo_text))
+
+    def where(name, depth=1):
+        fid = int(op_frame.get(name, -1))
+        out = []
+        while fid in frames and len(out) < 40:
+            loc, parent = frames[fid]
+            out.append(locs[loc])
+            if parent in (fid, 0):
+                break
+            fid = parent
+        out = [o for o in out if "benchmarks/" not in o and "<string>" not in o]
+        return " < ".join(out[:depth]) if out else "?"
+
+    return where
+
+
+def kernel_times(f, args, reps=3, depth=1):
+    """``({source: exclusive ns per call}, {source: op names}, total ns per call)`` of the jitted ``f(*args)``."""
+    where = source_of(f.lower(*args).compile().as_text())
+    jax.block_until_ready(f(*args))
+    d = tempfile.mkdtemp(prefix="musculax-trace-")
+    try:
+        with jax.profiler.trace(d):
+            for _ in range(reps):
+                jax.block_until_ready(f(*args))
+        from jax._src.profiler import ProfileData
+        data = ProfileData.from_file(glob.glob(f"{d}/**/*.xplane.pb", recursive=True)[0])
+        tot, names, total = collections.Counter(), collections.defaultdict(set), 0
+        for plane in data.planes:
+            for line in plane.lines:
+                if not line.name.startswith("tf_XLA"):
+                    continue
+                evs = sorted(((e.start_ns, e.duration_ns, e.name) for e in line.events), key=lambda e: (e[0], -e[1]))
+                excl, stack = [du for _, du, _ in evs], []
+                for k, (s, du, _) in enumerate(evs):
+                    while stack and stack[-1][0] <= s:
+                        stack.pop()
+                    if stack:
+                        excl[stack[-1][1]] -= du
+                    stack.append((s + du, k))
+                for k, (_, _, nm) in enumerate(evs):
+                    if nm.startswith("ThunkExecutor"):
+                        continue
+                    src = where(nm, depth)
+                    tot[src] += excl[k] / reps
+                    names[src].add(nm)
+                    total += excl[k] / reps
+        return tot, names, total
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--model", default="leg6dof9musc")
+    ap.add_argument("--muscle-mass", default="none")
+    ap.add_argument("--batch", type=int, default=1000)
+    ap.add_argument("--depth", type=int, default=1, help="source frames per entry (1: the emitting line)")
+    ap.add_argument("--top", type=int, default=30)
+    a = ap.parse_args(argv)
+    import warnings
+
+    import musculax as mx
+    from musculax import pipeline
+    from benchmarks.suite import _states
+
+    warnings.simplefilter("ignore")
+    kw = {} if a.muscle_mass == "none" else {"muscle_mass": a.muscle_mass}
+    model = mx.load_osim(ROOT.parent / "shared" / "models" / f"{a.model}.osim", **kw)
+    B, na = a.batch, model.muscles.n
+    q, qd = map(jnp.asarray, _states(model, B))
+    s0 = mx.initial_state(model, q[0], qd[0], 0.2 * jnp.ones(na))
+    act = jnp.full((B, na), 0.2)
+    fib = jnp.broadcast_to(s0.fiber, (B,) + s0.fiber.shape)
+    u = jnp.full((B, len(model.actuator_names)), 0.2)
+
+    def derivative(q, qd, a_, f_, u_):
+        d = pipeline.forward(model, q, qd, None, True, a_, f_, u_)
+        return d.qdd, d.fiber_dot, d.activation_dot
+
+    f = jax.jit(jax.vmap(derivative))
+    args = (q, qd, act, fib, u)
+    jax.block_until_ready(f(*args))
+    wall = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        wall = min(wall, (time.perf_counter() - t0) / B * 1e6)
+    tot, names, total = kernel_times(f, args, depth=a.depth)
+    print(f"{a.model} ({a.muscle_mass}), muscle-driven derivative over {B} states: {wall:.2f} us per state "
+          f"untraced (best of 5); kernels {total / B / 1e3:.2f} us per state traced")
+    print("| us per state | share | kernels | source |\n|---:|---:|---:|---|")
+    for src, ns in sorted(tot.items(), key=lambda kv: -kv[1])[:a.top]:
+        print(f"| {ns / B / 1e3:.3f} | {ns / total:.1%} | {len(names[src])} | {src} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
