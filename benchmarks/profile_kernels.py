@@ -20,7 +20,6 @@ import re
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import jax
@@ -119,6 +118,7 @@ def main(argv=None):
     import musculax as mx
     from musculax import pipeline
     from benchmarks.suite import _states
+    from benchmarks.timing import timed_call
 
     warnings.simplefilter("ignore")
     kw = {} if a.muscle_mass == "none" else {"muscle_mass": a.muscle_mass}
@@ -136,12 +136,7 @@ def main(argv=None):
 
     f = jax.jit(jax.vmap(derivative))
     args = (q, qd, act, fib, u)
-    jax.block_until_ready(f(*args))
-    wall = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        wall = min(wall, (time.perf_counter() - t0) / B * 1e6)
+    wall = timed_call(f, args, 5, stat=min) / B * 1e6
     tot, names, total = kernel_times(f, args, depth=a.depth)
     print(f"{a.model} ({a.muscle_mass}), muscle-driven derivative over {B} states: {wall:.2f} us per state "
           f"untraced (best of 5); kernels {total / B / 1e3:.2f} us per state traced")

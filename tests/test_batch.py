@@ -214,8 +214,8 @@ def test_threaded_chunks_equal_one_chunk():
     """On one CPU device ``simulate_batch`` runs its batch as equal chunks on several threads (``threads``,
     default one per core): per-trajectory excitations and masses, fixed-step and adaptive, B = 5 (padded to
     6 for 2 threads: two chunks of 3, the last holding the padding), against one chunk (each chunk size is
-    another compiled program: one size is tested, ~15 s each). Each chunk is the same program for a smaller batch, which
-    XLA:CPU may vectorise differently (test_four_devices_equal_one): 1e-13 relative. The adaptive run's step
+    another compiled program, ~15 s each: one size is tested). Each chunk is the same program for a smaller
+    batch, which XLA:CPU may vectorise differently (test_four_devices_equal_one): 1e-13 relative. The adaptive run's step
     counts are per trajectory and must agree exactly; its step sizes are continuous functions of the error
     estimates, so their rounding differences reach the velocities amplified (measured 2.7e-11 relative on q̇
     and tendon forces, 1.8e-14 on q): 1e-9 there. Bad ``threads`` values are refused."""
@@ -231,15 +231,14 @@ def test_threaded_chunks_equal_one_chunk():
     for kw in (dict(dt=5e-4, n_steps=n), dict(dt=5e-3, n_steps=4, accuracy=1e-6, integrator="bosh3")):
         ctl = u if "accuracy" not in kw else u[:, 0]
         ref = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=1, **kw)
-        for k in (2,):
-            tr = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=k, **kw)
-            for f in ("q", "qd", "activation", "fiber", "tendon_force"):
-                tol = 1e-13 if "accuracy" not in kw else 1e-12 if f == "q" else 1e-9
-                np.testing.assert_allclose(np.asarray(getattr(tr, f)), np.asarray(getattr(ref, f)), rtol=tol,
-                                           atol=1e-300, err_msg=f"{f}, {k} threads, {kw}")
-            if ref.stats is not None:
-                for f in ref.stats._fields if hasattr(ref.stats, "_fields") else vars(ref.stats):
-                    np.testing.assert_array_equal(np.asarray(getattr(tr.stats, f)), np.asarray(getattr(ref.stats, f)))
+        tr = mx.simulate_batch(arm, s0, params={"mp_mass": mp}, controls=ctl, threads=2, **kw)
+        for f in ("q", "qd", "activation", "fiber", "tendon_force"):
+            tol = 1e-13 if "accuracy" not in kw else 1e-12 if f == "q" else 1e-9
+            np.testing.assert_allclose(np.asarray(getattr(tr, f)), np.asarray(getattr(ref, f)), rtol=tol,
+                                       atol=1e-300, err_msg=f"{f}, 2 threads, {kw}")
+        if ref.stats is not None:
+            for f in ref.stats._fields if hasattr(ref.stats, "_fields") else vars(ref.stats):
+                np.testing.assert_array_equal(np.asarray(getattr(tr.stats, f)), np.asarray(getattr(ref.stats, f)))
         assert float(np.abs(ref.q[:, -1] - ref.q[:, 0]).max()) > 1e-3      # the arm moves
     assert mx.batch.cpu_threads(None, 1, 1) == 1 and mx.batch.cpu_threads(8, 3, 1) == 3
     assert mx.batch.cpu_threads(None, mx.batch.MIN_CHUNK - 1, 1) == 1        # small batches: one program

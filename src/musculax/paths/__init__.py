@@ -122,11 +122,9 @@ def _moving_locations(model, kin: Kinematics):
     for the moving ones ``∂l/∂q`` (M,3,nq) and, with the kinematics' velocity stage, ``l̇`` (M,3)
     and ``l̈`` at ``q̈ = 0`` (M,3) (else ``None``).
     """
-    nm, P = model.path_body.shape
     k = np.asarray(model.moving_points, np.int64)
-    flat = lambda a: a.reshape((nm * P,) + a.shape[2:])[k]  # noqa: E731  (M, …)
-    i = flat(model.path_move_coord)
-    lo, hi = flat(model.path_move_lower), flat(model.path_move_upper)
+    i = _moving_rows(model, model.path_move_coord)
+    lo, hi = _moving_rows(model, model.path_move_lower), _moving_rows(model, model.path_move_upper)
     qa = kin.q_all[i]
     inside = (qa >= lo) & (qa <= hi)
     c = jnp.clip(qa, lo, hi)
@@ -137,11 +135,16 @@ def _moving_locations(model, kin: Kinematics):
     f, df, fd, fdd = (v.reshape(-1, 3) for v in
                       evaluate_univariate(table, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
     dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (M,3,nq)
-    Rf = flat(model.path_move_R)
-    loc = model.path_location.reshape(nm * P, 3).at[k].add(spatial.matvec(Rf, f)).reshape(nm, P, 3)
+    Rf = _moving_rows(model, model.path_move_R)
+    loc = _at_moving(model, model.path_location, spatial.matvec(Rf, f))
     if not vel:
         return loc, Rf @ dfdq, None, None
     return loc, Rf @ dfdq, spatial.matvec(Rf, fd), spatial.matvec(Rf, fdd)
+
+
+def _moving_rows(model, x):
+    """The moving points' rows (M, …) of a per-point array ``x`` (nm, P, …)."""
+    return x.reshape((-1,) + x.shape[2:])[np.asarray(model.moving_points, np.int64)]
 
 
 def _at_moving(model, x, dx):
@@ -191,13 +194,11 @@ def _path_kinematics(model, kin: Kinematics):
     if "moving" in model.path_flags:
         loc, dloc, locd, locdd = _moving_locations(model, kin)
         pts = body_points(kin, b, loc)
-        nm, P = b.shape
-        k = np.asarray(model.moving_points, np.int64)
-        Rk = R.reshape(nm * P, 3, 3)[k]
+        Rk = _moving_rows(model, R)
         bias, xd = None, None
         if vel:
             tw = kin.twist[b]
-            twk = tw.reshape(nm * P, 6)[k]
+            twk = _moving_rows(model, tw)
             bias = _at_moving(model, pts.bias, spatial.matvec(Rk, 2.0 * jnp.cross(twk[..., :3], locd) + locdd))
             xd = _at_moving(model, spatial.point_velocity(R, loc, tw), spatial.matvec(Rk, locd))
         pts = PointSet(pts.x, _at_moving(model, pts.jac, Rk @ dloc), bias)
@@ -419,9 +420,8 @@ def _lengths_and_jacobian_of(model, kin: Kinematics, jacobian: bool = True, rout
         G, Gs = back(jnp.ones_like(L))
         J, gb = _pull_back(kin, b, loc, G)
         if dloc is not None:
-            nm, P = b.shape
-            k = np.asarray(model.moving_points, np.int64)
-            J = J.at[k // P].add(jnp.einsum("ki,kiq->kq", gb.reshape(nm * P, 3)[k], dloc))
+            muscle = np.asarray(model.moving_points, np.int64) // b.shape[1]
+            J = J.at[muscle].add(jnp.einsum("ki,kiq->kq", _moving_rows(model, gb), dloc))
         if wrap:
             J = J + _pull_back(kin, bs, ls, Gs)[0]
         return J
