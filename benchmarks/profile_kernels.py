@@ -4,7 +4,7 @@ each kernel charged to the musculax line that emitted it (the HLO's stack-frame 
     PYTHONPATH=src .venv/bin/python benchmarks/profile_kernels.py --model leg6dof9musc [--batch 1000] [--depth 1]
 
 Profiles the muscle-driven derivative (all four pipeline stages: ``pipeline.forward`` with the muscle state,
-controls 0.2) vmapped over ``--batch`` random states of an OpenSim model in ``../shared/models``. Times are
+controls 0.2), or with ``--program fd`` forward dynamics from joint torques, vmapped over ``--batch`` random states of an OpenSim model in ``../shared/models``. Times are
 exclusive (a kernel nested in a loop or call is not counted again in its parent), per call of the program,
 summed over the kernels of each line; "?" collects the kernels XLA made without a source location (layout
 copies, loop bookkeeping). Pin it to a core (``taskset -c 0``); the proportions are what to read, the trace
@@ -42,7 +42,8 @@ def source_of(hlo_text: str):
         elif cur and s.startswith("HloModule"):
             cur = None
     if "StackFrames" not in sec:
-        return lambda name, depth=1: "?"
+        ops = set(re.findall(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", hlo_text, re.M))
+        return lambda name, depth=1: "?" if name in ops else None
     files = {k: v.strip('"').split("/musculax/", 1)[-1] for k, v in sec["FileNames"].items()}
     funcs = {k: v.strip('"') for k, v in sec["FunctionNames"].items()}
     locs, frames = {}, {}
@@ -53,8 +54,12 @@ def source_of(hlo_text: str):
         d = dict(re.findall(r"(\w+)=(\d+)", v))
         frames[k] = (int(d["file_location_id"]), int(d["parent_frame_id"]))
     op_frame = dict(re.findall(r"%([\w.\-]+) = .*?stack_frame_id=(\d+)", hlo_text))
+    ops = set(re.findall(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", hlo_text, re.M))
 
     def where(name, depth=1):
+        """The source of HLO op ``name``; ``None`` for a name that is not one of the module's ops."""
+        if name not in ops:
+            return None
         fid = int(op_frame.get(name, -1))
         out = []
         while fid in frames and len(out) < 40:
@@ -82,9 +87,9 @@ def kernel_times(f, args, reps=3, depth=1):
         data = ProfileData.from_file(glob.glob(f"{d}/**/*.xplane.pb", recursive=True)[0])
         tot, names, total = collections.Counter(), collections.defaultdict(set), 0
         for plane in data.planes:
+            # every thread: with synchronous CPU dispatch (musculax's default) the kernels run on the calling
+            # thread, under the runtime's own events (not counted: only names of the module's ops are)
             for line in plane.lines:
-                if not line.name.startswith("tf_XLA"):
-                    continue
                 evs = sorted(((e.start_ns, e.duration_ns, e.name) for e in line.events), key=lambda e: (e[0], -e[1]))
                 excl, stack = [du for _, du, _ in evs], []
                 for k, (s, du, _) in enumerate(evs):
@@ -94,9 +99,9 @@ def kernel_times(f, args, reps=3, depth=1):
                         excl[stack[-1][1]] -= du
                     stack.append((s + du, k))
                 for k, (_, _, nm) in enumerate(evs):
-                    if nm.startswith("ThunkExecutor"):
-                        continue
                     src = where(nm, depth)
+                    if src is None:
+                        continue
                     tot[src] += excl[k] / reps
                     names[src].add(nm)
                     total += excl[k] / reps
@@ -112,6 +117,9 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=1000)
     ap.add_argument("--depth", type=int, default=1, help="source frames per entry (1: the emitting line)")
     ap.add_argument("--top", type=int, default=30)
+    ap.add_argument("--program", choices=("derivative", "fd"), default="derivative",
+                    help="derivative: the muscle-driven state derivative; fd: forward dynamics q̈(q, q̇, τ) "
+                         "without muscle forces (the performance suite's vmap case)")
     a = ap.parse_args(argv)
     import warnings
 
@@ -134,11 +142,17 @@ def main(argv=None):
         d = pipeline.forward(model, q, qd, None, True, a_, f_, u_)
         return d.qdd, d.fiber_dot, d.activation_dot
 
-    f = jax.jit(jax.vmap(derivative))
-    args = (q, qd, act, fib, u)
+    if a.program == "fd":
+        what = "forward dynamics"
+        f = jax.jit(jax.vmap(lambda q, qd, t: pipeline.forward(model, q, qd, t).qdd))
+        args = (q, qd, 0.1 * jnp.ones_like(q))
+    else:
+        what = "muscle-driven derivative"
+        f = jax.jit(jax.vmap(derivative))
+        args = (q, qd, act, fib, u)
     wall = timed_call(f, args, 5, stat=min) / B * 1e6
     tot, names, total = kernel_times(f, args, depth=a.depth)
-    print(f"{a.model} ({a.muscle_mass}), muscle-driven derivative over {B} states: {wall:.2f} us per state "
+    print(f"{a.model} ({a.muscle_mass}), {what} over {B} states: {wall:.2f} us per state "
           f"untraced (best of 5); kernels {total / B / 1e3:.2f} us per state traced")
     print("| us per state | share | kernels | source |\n|---:|---:|---:|---|")
     for src, ns in sorted(tot.items(), key=lambda kv: -kv[1])[:a.top]:
