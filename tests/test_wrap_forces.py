@@ -59,7 +59,9 @@ def test_geodesic_paths_give_one_jacobian_both_ways_and_both_routes(kind, via):
     L2, J2 = _jacobians(os_, q, "reverse")
     plain = np.asarray(mx.muscle_lengths(mx.models.wrap_arm(kind, via=via, wrap=False), q))
     assert np.all(L0[:, 0] > plain[:, 0] + 1e-4)      # every state wraps
-    np.testing.assert_array_equal(L0, L1)              # the option changes J only
+    # the option changes J only: the lengths agree to rounding (with virtual work the length is the primal of
+    # J_Lq's pushforward, another compiled program than OpenSim's lines take, which may round 1 ulp apart)
+    np.testing.assert_allclose(L0, L1, rtol=1e-15, atol=0)
     assert np.max(np.abs(J1[:, 0])) > 1e-2
     assert rel_err(J1, J0) < 1e-10
     assert rel_err(J2, J1) < 1e-12

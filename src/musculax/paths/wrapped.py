@@ -97,18 +97,30 @@ def _geometry(model, kinds, quads, ix):
     return g, model.wrap_dims[ix, :W], (model.wrap_surface_id[ix, :W], model.wrap_quadrant[ix, :W])
 
 
-def _along_q(f, Y, JY):
-    """``∂f/∂Y · J_Y`` (…, nq) at ``Y`` (M, 3) for ``J_Y`` (M, 3, nq), in forward mode.
+def _value_along_q(f, Y, JY, has_aux=False):
+    """``(f(Y), ∂f/∂Y · J_Y (…, nq))`` at ``Y`` (M, 3) for ``J_Y`` (M, 3, nq), in forward mode; with
+    ``has_aux`` ``f`` returns ``(out, aux)`` and this ``(out, ∂out/∂Y · J_Y, aux)`` (aux not differentiated).
 
     Pushes forward whichever basis is smaller: J_Y's nq columns (one jvp each), or the 3M
     coordinate directions (jacfwd) then contracted with J_Y. arm26's TRIlong has 3M = 48 inputs but
     nq = 2: its moment arms evaluate 17x faster that way (benchmarks/bench_wrap_paths.py), the same
-    to rounding.
+    to rounding. The value is the pushforward's own primal: ``f`` is traced once, not once more for it
+    (arm26's position stage with physiological mass, whose program returns both: StableHLO 45 581 ->
+    28 580 lines, compile 61.5 -> 27.5 s; docs/BENCHMARKS.md, session 22).
     """
+    fa = f if has_aux else (lambda y: (f(y), None))
     if JY.shape[-1] <= Y.size:
-        return jax.vmap(lambda t: jax.jvp(f, (Y,), (t,))[1], in_axes=-1, out_axes=-1)(JY)
-    G = jax.jacfwd(f)(Y)                                          # (…, M, 3)
-    return jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+        v, d, aux = jax.vmap(lambda t: jax.jvp(fa, (Y,), (t,), has_aux=True), in_axes=-1,
+                             out_axes=(None, -1, None))(JY)
+    else:
+        G, (v, aux) = jax.jacfwd(lambda y: (lambda o, a: (o, (o, a)))(*fa(y)), has_aux=True)(Y)   # (…, M, 3)
+        d = jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+    return (v, d, aux) if has_aux else (v, d)
+
+
+def _along_q(f, Y, JY):
+    """``∂f/∂Y · J_Y`` (…, nq): :func:`_value_along_q` without the value."""
+    return _value_along_q(f, Y, JY)[1]
 
 
 def _length_of(model, kinds, quads, lines=False):
@@ -181,14 +193,16 @@ def wrapped_lengths(model, pts, L, JL, seg=None, with_lines=False, JS=None):
 
         def one(Yi, JYi, mi, ri, di, si, bi, g=g, need_lines=need_lines):
             f = lambda yy: g(yy, mi, ri, di, si)  # noqa: E731
-            out = f(Yi)
-            Li, sg, fl = out[0], out[1], (_off_body(out[2], bi) if need_lines else None)
             jl = js = None
+            if JL is not None and not opensim:      # J_Lq (nq,), the value from the same pushforward
+                Li, jl, rest = _value_along_q(lambda yy: (lambda o: (o[0], o[1:]))(f(yy)), Yi, JYi, has_aux=True)
+                out = (Li,) + rest
+            else:
+                out = f(Yi)
+            Li, sg, fl = out[0], out[1], (_off_body(out[2], bi) if need_lines else None)
             if JL is not None and opensim:
                 jl = _force_line_jacobian(fl, Yi, JYi)
                 js = None if JS is None else _force_line_jacobian(fl, Yi, JYi, speed=True)
-            elif JL is not None:
-                jl = _along_q(lambda yy: f(yy)[0], Yi, JYi)     # J_Lq (nq,)
             return Li, sg, jl, js, fl
 
         Li, si, jl, js, fl = _over_group(one, (0, None if JY is None else 0, 0, 0, 0, 0, 0), Y, JY, mask, rng, dims,
@@ -238,8 +252,7 @@ def _exact_points(model, pts, Yd_paths, Yd_surf, kinds, quads, ix, jacobian=True
 
     def one(Yi, JYi, mi, ri, di, si, a, *v):
         g = lambda yy: geo(yy, mi, ri, di, si, a)[2]              # noqa: E731
-        xk = g(Yi)
-        Jk = _along_q(g, Yi, JYi) if jacobian else None
+        xk, Jk = _value_along_q(g, Yi, JYi) if jacobian else (g(Yi), None)
         if not vel:
             return xk, Jk, None
         Ydi, bYi = v
