@@ -144,7 +144,9 @@ def tug():
 def test_tug_of_war_per_trajectory_and_shared_controls(tug):
     """Tug_of_War_Millard (two Millard muscles, elastic tendons): per-trajectory constant
     excitations (B, 2), one of them out of range (clipped, one warning, as ``simulate`` clips),
-    and shared held excitations (n, 2), each trajectory against its own ``simulate``."""
+    and shared held excitations (n, 2), each trajectory against its own ``simulate``. The oracle
+    holds a trajectory's constant excitations as (n, 2) rows, the same values at every stage: one
+    compiled ``simulate`` program serves both cases (each takes ~15 s to compile)."""
     rng = np.random.default_rng(1)
     B, n, dt = 3, 60, 1e-4
     rows = [mx.initial_state(tug, None, None, a) for a in rng.uniform(0.05, 0.4, (B, 2))]
@@ -158,7 +160,7 @@ def test_tug_of_war_per_trajectory_and_shared_controls(tug):
     for b in range(B):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", mx.ControlWarning)
-            _assert_same(per, b, mx.simulate(tug, rows[b], dt=dt, n_steps=n, controls=u[b]))
+            _assert_same(per, b, mx.simulate(tug, rows[b], dt=dt, n_steps=n, controls=np.tile(u[b], (n, 1))))
         _assert_same(both, b, mx.simulate(tug, rows[b], dt=dt, n_steps=n, controls=shared))
     # different excitations, different motion: the batch does not mix rows up
     assert abs(float(per.q[0, -1, 0] - per.q[2, -1, 0])) > 1e-6
