@@ -77,7 +77,7 @@ def group_functions(model, kinds, quads, ix, geo, mp=False):
     def fLJ(Y, JY, m, r):
         def one(Yi, JYi, mi, ri, di, si):
             f = lambda yy: g(yy, mi, ri, di, si)  # noqa: E731
-            return f(Yi), pw._along_q(f, Yi, JYi)
+            return pw._value_along_q(f, Yi, JYi)
         return jax.vmap(one)(Y, JY, m, r, dims, sid)
 
     def fMP(Y, JY, m, r):
@@ -86,7 +86,7 @@ def group_functions(model, kinds, quads, ix, geo, mp=False):
             x = lambda yy: geo(kinds, quads, model.wrap_method, yy, mi, ri, di, si, a, model.wrap_arc_segments)[2]  # noqa: E731
             Yd = JYi.sum(-1)
             vel = lambda yy: jax.jvp(x, (yy,), (Yd,))[1]  # noqa: E731
-            return x(Yi), pw._along_q(x, Yi, JYi), jax.jvp(vel, (Yi,), (Yd,))[1]
+            return pw._value_along_q(x, Yi, JYi) + (jax.jvp(vel, (Yi,), (Yd,))[1],)
         return jax.vmap(one)(Y, JY, m, r, dims, sid, model.mp_alpha[ix])
 
     return (fL, fLJ, fMP) if mp else (fL, fLJ)

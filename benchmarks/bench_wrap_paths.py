@@ -1,6 +1,7 @@
 """Cost of arm26's wrapped paths (TRIlong: three wraps) — lengths and moment arms, 50 states.
 
-Compares, in one process, the two ways the exact mode can form ``J_Lq = ∂L/∂Y · J_Y``: pushing
+Compares, in one process, the two ways the exact mode can form ``J_Lq = ∂L/∂Y · J_Y`` (virtual-work
+moment arms): pushing
 forward J_Y's nq columns (the current choice when nq < 3M) and jacfwd over all 3M inputs of Y
 (the previous version), plus the time to load the model.
 
@@ -25,9 +26,12 @@ from musculax.io.files import write_atomic
 from musculax.paths import wrapped
 
 
-def _jacfwd_only(f, Y, JY):
-    G = jax.jacfwd(f)(Y)
-    return jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+def _jacfwd_only(f, Y, JY, has_aux=False):
+    """``wrapped._value_along_q`` always by jacfwd over Y's 3M coordinates."""
+    fa = f if has_aux else (lambda y: (f(y), None))
+    G, (v, aux) = jax.jacfwd(lambda y: (lambda o, a: (o, (o, a)))(*fa(y)), has_aux=True)(Y)
+    d = jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+    return (v, d, aux) if has_aux else (v, d)
 
 
 def _time(fn, *args, repeats=5):
@@ -50,21 +54,23 @@ def main(argv=None):
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", mx.io.OsimWarning)
-        model = mx.load_osim(a.models / "arm26.osim")
+        # moment arms as the length's derivative (the push-forward); OpenSim's force lines (the loader's
+        # default) take no J_Y push-forward at all
+        model = mx.load_osim(a.models / "arm26.osim", wrap_forces="virtual_work")
     t_load = time.perf_counter() - t0
     q = jnp.asarray(np.random.default_rng(26).uniform(np.asarray(model.q_lower), np.asarray(model.q_upper), (50, model.nq)))
     rows, r_ref = [], None
     cl, rl, _ = _time(lambda x: mx.muscle_lengths(model, x), q)
     rows.append(("lengths", cl, rl))
-    current = wrapped._along_q
+    current = wrapped._value_along_q
     for name, strategy in [("moment arms, push-forward of J_Y columns (current)", current),
                            ("moment arms, jacfwd over Y (previous)", _jacfwd_only)]:
-        wrapped._along_q = strategy
+        wrapped._value_along_q = strategy
         jax.clear_caches()      # musculax.moment_arms is itself jitted: trace it again with this strategy
         try:
             c, r, val = _time(lambda x: mx.moment_arms(model, x), q)
         finally:
-            wrapped._along_q = current
+            wrapped._value_along_q = current
         rows.append((name, c, r))
         r_ref = val if r_ref is None else r_ref
         diff = np.max(np.abs(val - r_ref))
