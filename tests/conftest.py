@@ -47,16 +47,16 @@ def _release_compiled_programs():
 # compiled programs are built once. Its default order (most tests first) runs the long modules with
 # few tests (the demo, the batch and benchmark subprocesses) last, where one of them can keep one
 # worker busy while the other idles. Longest first instead: worker seconds per module from one run
-# of the suite (2 cores, busy machine). Only an order: a stale or missing entry costs balance, never correctness.
+# of the suite (2 cores, `--durations=0`, 2026-12-25). Only an order: a stale or missing entry costs balance,
+# never correctness.
 SLOW_FIRST = {
-    "test_batch.py": 1395, "test_wrapping_muscles.py": 848, "test_wrapping_iterations.py": 772,
-    "test_energy_and_integrators.py": 724, "test_cli.py": 699, "test_forward_opensim.py": 520,
-    # added later, measured alone on a loaded machine (arm26's Manager case: +170 s)
-    "test_wrap_forces.py": 200, "test_adaptive.py": 110, "test_cache.py": 45,
-    "test_viapoints.py": 342, "test_muscle_mass_forward.py": 273, "test_muscles_derivatives.py": 273,
-    "test_dynamics.py": 255, "test_benchmarks_smoke.py": 234, "test_kinematics.py": 218,
-    "test_viz_arm26.py": 210, "test_actuation.py": 207, "test_muscles_equilibrium.py": 206, "test_viz.py": 205,
-    "test_fast_path.py": 183, "test_rajagopal.py": 174, "test_arm_triceps.py": 166, "test_packing.py": 156,
+    "test_wrapping_iterations.py": 316, "test_batch.py": 231, "test_wrapping_muscles.py": 201,
+    "test_fast_path.py": 144, "test_forward_opensim.py": 95, "test_energy_and_integrators.py": 90,
+    "test_adaptive.py": 89, "test_wrapping_network.py": 78, "test_packing.py": 76, "test_benchmarks_smoke.py": 75,
+    "test_viapoints.py": 75, "test_muscles_derivatives.py": 74, "test_kinematics.py": 68, "test_cli.py": 66,
+    "test_wrap_forces.py": 62, "test_muscles_equilibrium.py": 59, "test_cache.py": 56, "test_rajagopal.py": 54,
+    "test_viz.py": 53, "test_osim_loader.py": 51, "test_dynamics.py": 50, "test_muscles_curves.py": 48,
+    "test_path_point_types.py": 41,
 }
 
 
