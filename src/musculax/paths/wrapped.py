@@ -118,11 +118,6 @@ def _value_along_q(f, Y, JY, has_aux=False):
     return (v, d, aux) if has_aux else (v, d)
 
 
-def _along_q(f, Y, JY):
-    """``∂f/∂Y · J_Y`` (…, nq): :func:`_value_along_q` without the value."""
-    return _value_along_q(f, Y, JY)[1]
-
-
 def _length_of(model, kinds, quads, lines=False):
     """``(L, segment lengths[, ForceLines])`` of one muscle of a wrap group, a function of ``(Y, mask,
     in_range, dims, (sid, quadrant))``: :func:`single_wrap_length` for one wrap (no node bookkeeping, same
