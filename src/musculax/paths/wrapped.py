@@ -103,8 +103,8 @@ def _value_along_q(f, Y, JY, has_aux=False):
 
     Pushes forward whichever basis is smaller: J_Y's nq columns (one jvp each), or the 3M
     coordinate directions (jacfwd) then contracted with J_Y. arm26's TRIlong has 3M = 48 inputs but
-    nq = 2: its moment arms evaluate 17x faster that way (benchmarks/bench_wrap_paths.py), the same
-    to rounding. The value is the pushforward's own primal: ``f`` is traced once, not once more for it
+    nq = 2: its virtual-work moment arms evaluate 3.3x faster that way (benchmarks/bench_wrap_paths.py,
+    session 22; 17x when first measured), the same to rounding. The value is the pushforward's own primal: ``f`` is traced once, not once more for it
     (arm26's position stage with physiological mass, whose program returns both: StableHLO 45 581 ->
     28 580 lines, compile 61.5 -> 27.5 s; docs/BENCHMARKS.md, session 22).
     """
