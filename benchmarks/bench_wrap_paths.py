@@ -26,14 +26,6 @@ from musculax.io.files import write_atomic
 from musculax.paths import wrapped
 
 
-def _jacfwd_only(f, Y, JY, has_aux=False):
-    """``wrapped._value_along_q`` always by jacfwd over Y's 3M coordinates."""
-    fa = f if has_aux else (lambda y: (f(y), None))
-    G, (v, aux) = jax.jacfwd(lambda y: (lambda o, a: (o, (o, a)))(*fa(y)), has_aux=True)(Y)
-    d = jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
-    return (v, d, aux) if has_aux else (v, d)
-
-
 def _time(fn, *args, repeats=5):
     t0 = time.perf_counter()
     c = jax.jit(fn).lower(*args).compile()
@@ -64,7 +56,7 @@ def main(argv=None):
     rows.append(("lengths", cl, rl))
     current = wrapped._value_along_q
     for name, strategy in [("moment arms, push-forward of J_Y columns (current)", current),
-                           ("moment arms, jacfwd over Y (previous)", _jacfwd_only)]:
+                           ("moment arms, jacfwd over Y (previous)", wrapped._value_by_jacfwd)]:
         wrapped._value_along_q = strategy
         jax.clear_caches()      # musculax.moment_arms is itself jitted: trace it again with this strategy
         try:

@@ -41,8 +41,8 @@ def source_of(hlo_text: str):
             sec[cur][int(k)] = v
         elif cur and s.startswith("HloModule"):
             cur = None
+    ops = set(re.findall(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", hlo_text, re.M))   # the module's op names
     if "StackFrames" not in sec:
-        ops = set(re.findall(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", hlo_text, re.M))
         return lambda name, depth=1: "?" if name in ops else None
     files = {k: v.strip('"').split("/musculax/", 1)[-1] for k, v in sec["FileNames"].items()}
     funcs = {k: v.strip('"') for k, v in sec["FunctionNames"].items()}
@@ -54,7 +54,6 @@ def source_of(hlo_text: str):
         d = dict(re.findall(r"(\w+)=(\d+)", v))
         frames[k] = (int(d["file_location_id"]), int(d["parent_frame_id"]))
     op_frame = dict(re.findall(r"%([\w.\-]+) = .*?stack_frame_id=(\d+)", hlo_text))
-    ops = set(re.findall(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", hlo_text, re.M))
 
     def where(name, depth=1):
         """The source of HLO op ``name``; ``None`` for a name that is not one of the module's ops."""

@@ -101,20 +101,26 @@ def _value_along_q(f, Y, JY, has_aux=False):
     """``(f(Y), ∂f/∂Y · J_Y (…, nq))`` at ``Y`` (M, 3) for ``J_Y`` (M, 3, nq), in forward mode; with
     ``has_aux`` ``f`` returns ``(out, aux)`` and this ``(out, ∂out/∂Y · J_Y, aux)`` (aux not differentiated).
 
-    Pushes forward whichever basis is smaller: J_Y's nq columns (one jvp each), or the 3M
-    coordinate directions (jacfwd) then contracted with J_Y. arm26's TRIlong has 3M = 48 inputs but
-    nq = 2: its virtual-work moment arms evaluate 3.3x faster that way (benchmarks/bench_wrap_paths.py,
-    session 22; 17x when first measured), the same to rounding. The value is the pushforward's own primal: ``f`` is traced once, not once more for it
+    Pushes forward whichever basis is smaller: J_Y's nq columns (one jvp each), or the 3M coordinate
+    directions (:func:`_value_by_jacfwd`). arm26's TRIlong has 3M = 48 inputs but nq = 2: its virtual-work
+    moment arms evaluate 3.3x faster that way (benchmarks/bench_wrap_paths.py, session 22; 17x when first
+    measured), the same to rounding. The value is the pushforward's own primal, so ``f`` is traced once
     (arm26's position stage with physiological mass, whose program returns both: StableHLO 45 581 ->
     28 580 lines, compile 61.5 -> 27.5 s; docs/BENCHMARKS.md, session 22).
     """
+    if JY.shape[-1] > Y.size:
+        return _value_by_jacfwd(f, Y, JY, has_aux)
     fa = f if has_aux else (lambda y: (f(y), None))
-    if JY.shape[-1] <= Y.size:
-        v, d, aux = jax.vmap(lambda t: jax.jvp(fa, (Y,), (t,), has_aux=True), in_axes=-1,
-                             out_axes=(None, -1, None))(JY)
-    else:
-        G, (v, aux) = jax.jacfwd(lambda y: (lambda o, a: (o, (o, a)))(*fa(y)), has_aux=True)(Y)   # (…, M, 3)
-        d = jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
+    v, d, aux = jax.vmap(lambda t: jax.jvp(fa, (Y,), (t,), has_aux=True), in_axes=-1,
+                         out_axes=(None, -1, None))(JY)
+    return (v, d, aux) if has_aux else (v, d)
+
+
+def _value_by_jacfwd(f, Y, JY, has_aux=False):
+    """:func:`_value_along_q` by jacfwd over ``Y``'s 3M coordinates, then contracted with ``J_Y``."""
+    fa = f if has_aux else (lambda y: (f(y), None))
+    G, (v, aux) = jax.jacfwd(lambda y: (lambda o, a: (o, (o, a)))(*fa(y)), has_aux=True)(Y)   # (…, M, 3)
+    d = jnp.tensordot(G, JY, axes=((G.ndim - 2, G.ndim - 1), (0, 1)))
     return (v, d, aux) if has_aux else (v, d)
 
 
