@@ -344,4 +344,4 @@ def test_loader_moving_point_defaults(tmp_path):
     model = mx.load_osim(path)
     k = model.muscle_names.index("rect_fem_r")
     assert np.all(np.asarray(model.path_move_R[k, 2]) == np.eye(3))  # a point on the tibia itself
-    assert float(model.path_location[k, 2, 2]) == 0.0 and float(model.path_move_fn.scale[(k * model.path_mask.shape[1] + 2) * 3 + 2]) == 0.0
+    assert float(model.path_location[k, 2, 2]) == 0.0 and float(model.path_move_fn.scale[model.moving_points.index(k * model.path_mask.shape[1] + 2) * 3 + 2]) == 0.0

@@ -280,7 +280,7 @@ class Model:
     path_move_coord: jax.Array  # (nm, P, 3) int, index into all coordinates
     path_move_lower: jax.Array  # (nm, P, 3) clamp range of that coordinate
     path_move_upper: jax.Array  # (nm, P, 3)
-    path_move_fn: _fn.FunctionTable  # nm·P·3 univariate functions (row-major over m, P, component)
+    path_move_fn: _fn.FunctionTable  # 3 univariate functions (x, y, z) per entry of ``moving_points``, in its order
     mp_alpha: jax.Array  # (nm, K) material fractions
     mp_mass: jax.Array  # (nm, K) kg, 0 for padding and massless muscles
     max_isometric_force: jax.Array  # (nm,)
@@ -772,7 +772,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
     mc = np.zeros((nm, P, 3), np.int32)
     mlo = np.full((nm, P, 3), -np.inf)
     mhi = np.full((nm, P, 3), np.inf)
-    mfn = [(0.0, [])] * (nm * P * 3)  # constant 0 for fixed and padded points
+    mfn = []  # the moving points' functions only, 3 per point in moving_flat order (the dynamics gathers no others)
     flags = set()
     moving_flat = []
     coord_range = {c.name: (float(c.range[0]), float(c.range[1])) for c in coords}
@@ -819,7 +819,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
                 mR[mi, k] = _vec(pt.frame_rotation, 9, f"{label} frame_rotation").reshape(3, 3)
                 if len(pt.functions) != 3 or len(pt.coordinates) != 3:
                     raise ModelError(f"{label}: a moving point needs 3 functions and 3 coordinates (x, y, z)")
-                for ax, (f, cn) in enumerate(zip(pt.functions, pt.coordinates)):
+                for ax, (f, cn) in enumerate(zip(pt.functions, pt.coordinates)):  # rows 3j..3j+2, j = len(moving_flat)-1
                     alabel = f"{label} {'xyz'[ax]}_location"
                     sc, factors = _fn.check_function(_fn.Constant(0.0) if f is None else f, alabel, 1)
                     if cn is None:  # no coordinate: OpenSim evaluates the function at 0
@@ -829,7 +829,7 @@ def build_model(bodies, joints, muscles=(), couplers=(), gravity=(0.0, -9.81, 0.
                     else:
                         mc[mi, k, ax] = cidx[cn]
                         mlo[mi, k, ax], mhi[mi, k, ax] = coord_range[cn]
-                    mfn[(mi * P + k) * 3 + ax] = (sc, [(pp, 0) for pp, _ in factors])
+                    mfn.append((sc, [(pp, 0) for pp, _ in factors]))
                 continue
             pl[mi, k] = _vec(pt.location, 3, label)
             if isinstance(pt, ConditionalPathPoint):

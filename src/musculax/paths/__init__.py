@@ -86,7 +86,9 @@ def muscle_subset(model, rows):
         flags.update(model.muscle_point_flags[i])
     if groups:
         flags.add("wrap")
-    mrows = (((ix[:, None] * P0 + np.arange(P)[None]) * 3)[..., None] + np.arange(3)).reshape(-1)
+    # the subset's rows of the moving-point functions (3 per moving point, in moving_points order; row 0 stands in
+    # for an empty table, which a subset without moving points never evaluates)
+    mrows = [3 * j + a for j, f in enumerate(model.moving_points) if f // P0 in pos for a in range(3)] or [0]
     t = lambda a: a[ix][:, :P]  # noqa: E731
     return dataclasses.replace(
         model,
@@ -122,7 +124,6 @@ def _moving_locations(model, kin: Kinematics):
     for the moving ones ``∂l/∂q`` (M,3,nq) and, with the kinematics' velocity stage, ``l̇`` (M,3)
     and ``l̈`` at ``q̈ = 0`` (M,3) (else ``None``).
     """
-    k = np.asarray(model.moving_points, np.int64)
     i = _moving_rows(model, model.path_move_coord)
     lo, hi = _moving_rows(model, model.path_move_lower), _moving_rows(model, model.path_move_upper)
     qa = kin.q_all[i]
@@ -131,7 +132,7 @@ def _moving_locations(model, kin: Kinematics):
     vel = kin.qd_all is not None
     cd = jnp.where(inside, kin.qd_all[i], 0.0) if vel else jnp.zeros_like(c)
     cdd = jnp.where(inside, kin.qdd_all[i], 0.0) if vel else jnp.zeros_like(c)
-    table = take_rows(model.path_move_fn, (k[:, None] * 3 + np.arange(3)).reshape(-1))
+    table = model.path_move_fn  # 3 rows per moving point, in moving_points order
     f, df, fd, fdd = (v.reshape(-1, 3) for v in
                       evaluate_univariate(table, c.reshape(-1), cd.reshape(-1), cdd.reshape(-1)))
     dfdq = jnp.where(inside[..., None], df[..., None] * kin.jac_all[i], 0.0)  # (M,3,nq)
