@@ -15,6 +15,7 @@ outputs of both settings are compared (max abs difference). The table gives the 
 * ``arm26_rk4``: arm26 muscle-driven RK4 (excitations 0.2), 50 steps of 1 ms, per step;
 * ``raj_fd``: Rajagopal2016 (massless) ``forward_dynamics`` vmapped over 256 states, per state;
 * ``leg_rk4``: leg6dof9musc muscle-driven RK4 (excitations 0.05), 200 steps of 1 ms, per step;
+* ``legp_rk4``: the same with physiological muscle mass (mass points on its path-point muscles);
 * ``arm_batch``: the example arm (massless), ``simulate_batch`` of 64 trajectories, 500 RK4 steps of 1 ms,
   per trajectory-step;
 * ``arm_grad``: the example arm (massless), gradient of a 500-step RK4 loss with respect to the initial
@@ -41,8 +42,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = ("lma", "M_phys", "fd_phys", "arm_rk4", "arm_rk4_inertial", "arm26_rk4", "raj_fd", "leg_rk4", "arm_batch",
-         "arm_grad")
+CASES = ("lma", "M_phys", "fd_phys", "arm_rk4", "arm_rk4_inertial", "arm26_rk4", "raj_fd", "leg_rk4", "legp_rk4",
+         "arm_batch", "arm_grad")
 
 CHILD = textwrap.dedent("""
     import json, sys, time
@@ -92,8 +93,9 @@ CHILD = textwrap.dedent("""
         z = jnp.zeros_like(Q)
         fd = jax.jit(jax.vmap(lambda q, qd, t: mx.forward_dynamics(r, q, qd, t)))
         f, per = (lambda: fd(Q, z, z)), 256
-    elif case == "leg_rk4":
-        m = mx.load_osim(f"{models}/leg6dof9musc.osim", warn=False)
+    elif case in ("leg_rk4", "legp_rk4"):
+        m = mx.load_osim(f"{models}/leg6dof9musc.osim", warn=False,
+                         muscle_mass="physiological" if case == "legp_rk4" else None)
         s0 = mx.initial_state(m)
         u = 0.05 * jnp.ones(m.n_actuators)
         f, per = (lambda: mx.simulate(m, s0, dt=1e-3, n_steps=200, controls=u, integrator="rk4").q), 200
@@ -130,25 +132,30 @@ def main(argv=None):
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--setting", action="append", default=[], metavar="LABEL=FLAGS",
                     help="another setting: musculax's defaults off, $XLA_FLAGS = FLAGS")
+    ap.add_argument("--no-xla-defaults", action="store_true",
+                    help="leave out XLA's own defaults (ratios then against musculax's defaults)")
     a = ap.parse_args(argv)
     import jax
     import jaxlib
 
     settings = [("XLA's defaults", False, None), ("musculax's defaults", True, None)]
     settings += [(lab, False, fl) for lab, fl in (x.split("=", 1) for x in a.setting)]
+    if a.no_xla_defaults:
+        settings = settings[1:]
     print(f"# {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores ({platform.machine()}), JAX {jax.__version__}, "
           f"jaxlib {jaxlib.__version__}; load average {os.getloadavg()[0]:.1f}; {a.rounds} rounds, best of each")
-    for lab, _, fl in settings[2:]:
+    for lab, _, fl in (x for x in settings if x[2] is not None):
         print(f"# {lab}: XLA_FLAGS={fl!r}")
-    print("| program | setting | backend compile (s) | first call (s) | run (µs) | compile: XLA's / this | "
-          "run: XLA's / this | max abs diff from XLA's |")
+    ref = settings[0][0].replace(" defaults", "")
+    print(f"| program | setting | backend compile (s) | first call (s) | run (µs) | compile: {ref} / this | "
+          f"run: {ref} / this | max abs diff from {ref} |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for case in a.cases.split(","):
         res = [[] for _ in settings]
         for _ in range(a.rounds):
             for k, (_, d, fl) in enumerate(settings):
                 res[k].append(run(case, a.models, d, fl))
-        assert all(r["applied"] for r in res[1]) and not any(r["applied"] for r in res[0])
+        assert all(bool(r["applied"]) == d for (_, d, _), rs in zip(settings, res) for r in rs)
         b = [{key: min(r[key] for r in rs) for key in ("compile_s", "first_s", "run_us")} for rs in res]
         for k, (lab, _, _) in enumerate(settings):
             diff = float(np.max(np.abs(np.asarray(res[k][0]["out"]) - np.asarray(res[0][0]["out"]))))

@@ -80,7 +80,8 @@ XLA_SCRIPT = textwrap.dedent("""
 
 
 def _xla_child(how, **env):
-    e = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS", "MUSCULAX_SYNC_DISPATCH")}
+    e = {k: v for k, v in os.environ.items()
+         if k not in ("XLA_FLAGS", "MUSCULAX_XLA_DEFAULTS", "MUSCULAX_SYNC_DISPATCH", "MUSCULAX_LONG_RUNS")}
     out = subprocess.run([sys.executable, "-c", XLA_SCRIPT, how], capture_output=True, text=True, check=True,
                          env=dict(e, **env)).stdout.split("|")
     return out[0].split(), out[1].strip() == "True", float.fromhex(out[2].strip()), out[3].strip() == "False"
@@ -108,3 +109,8 @@ def test_xla_defaults_are_set_at_import_unless_the_user_chose():
     assert flags == [] and not on and not sync
     flags, on, _, sync = _xla_child("import", MUSCULAX_SYNC_DISPATCH="0")
     assert flags == defaults * measured and on == measured and not sync
+    # the opt-in for long runs swaps the small-loop threshold for its own and keeps the other flags
+    long_runs = [mx.cache.XLA_CPU_LONG_RUNS if f.startswith("--xla_backend_extra_options=") else f for f in defaults]
+    assert long_runs != defaults and sum(f != g for f, g in zip(long_runs, defaults)) == 1
+    flags, on, _, _ = _xla_child("import", MUSCULAX_LONG_RUNS="1")
+    assert flags == long_runs * measured and on == measured

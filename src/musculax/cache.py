@@ -49,17 +49,24 @@ import jax
 #:   rematerialization of :mod:`.integrators`), and is no faster on these sizes (Rajagopal2016's
 #:   batched forward dynamics 270 -> 161 us per state, leg6dof9musc's lengths and moment arms
 #:   28.5 -> 12.4 us; docs/BENCHMARKS.md, session 17).
+#: * the program's LLVM module split in 16 parts (``xla_cpu_parallel_codegen_split_count``), which XLA
+#:   optimises and compiles on its thread pool: arm26's forward dynamics with physiological mass compiles in
+#:   59 s instead of 68 s, its lengths and moment arms 1.20x and leg6dof9musc's RK4 1.17x faster, the others
+#:   as fast (0.98-1.04x); run times as fast or faster (1.0-1.19x; three rounds on 2 cores,
+#:   docs/BENCHMARKS.md, session 23).
 #:
 #: Outputs agree to rounding.
 XLA_CPU_DEFAULTS = ("--xla_cpu_use_fusion_emitters=false",
                     "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=400000",
-                    "--xla_cpu_experimental_ynn_fusion_type=")
-#: For long runs on one state, opt in with ``XLA_FLAGS="…"`` set to this before ``import musculax``
-#: (the other default is still added). One several-wrap pass of arm26's TRIlong with its J_Lq is
-#: 300-400 kB, so it fits the default since session 14 (arm26's lengths and muscle-driven step hoist
-#: the same loops at 400 kB as at 1 MB); 1 MB also fits the loops of the programs with physiological
-#: muscle mass on wrapped paths (session 12: ``mass_matrix`` and ``forward_dynamics`` 1.25x and 1.33x
-#: faster, 2.6x and 1.35x slower to compile; docs/BENCHMARKS.md), so it is not the default. (The example
+                    "--xla_cpu_experimental_ynn_fusion_type=",
+                    "--xla_cpu_parallel_codegen_split_count=16")
+#: For long runs, opt in with ``MUSCULAX_LONG_RUNS=1`` (or ``$XLA_FLAGS`` holding this) before ``import musculax``:
+#: XLA's small-loop threshold at 1 MB instead of 400 kB. More loops then run as one compiled function: the
+#: muscle-driven RK4 step of leg6dof9musc with physiological mass (its derivative alone touches ~0.85 MB)
+#: 2.3x faster, arm26's 1.7x; arm26's lengths and moment arms 1.5x, its ``mass_matrix`` and
+#: ``forward_dynamics`` with physiological mass 1.4x and 1.5x. It compiles those programs up to 3x slower
+#: (arm26's lengths and moment arms 15 -> 45 s, its RK4 step 15 -> 38 s; leg6dof9musc's 8 -> 14 s), which is
+#: why it is not the default (two rounds on 2 cores, docs/BENCHMARKS.md, session 23). (The example
 #: arm's inertial RK4 step fits 400 kB since its four stages are one scan body: 15 us and 2.4 s to compile;
 #: written out, four copies fitted only at 1 MB and compiled in 11.7 s; with 4 mass points per muscle
 #: they fitted 400 kB and took 17.8 s.)
@@ -94,8 +101,17 @@ def _jaxlib_version():
     return (int(m[1]), int(m[2])) if m else None
 
 
+def xla_cpu_defaults() -> tuple:
+    """The flags :func:`apply_xla_defaults` adds: :data:`XLA_CPU_DEFAULTS`, with :data:`XLA_CPU_LONG_RUNS` in place
+    of its small-loop threshold where ``$MUSCULAX_LONG_RUNS`` is 1."""
+    if os.environ.get("MUSCULAX_LONG_RUNS", "0").strip() != "1":
+        return XLA_CPU_DEFAULTS
+    name = XLA_CPU_LONG_RUNS.split("=", 1)[0]
+    return tuple(XLA_CPU_LONG_RUNS if f.split("=", 1)[0] == name else f for f in XLA_CPU_DEFAULTS)
+
+
 def apply_xla_defaults() -> bool:
-    """Add :data:`XLA_CPU_DEFAULTS` to ``$XLA_FLAGS`` and apply :data:`SYNC_CPU_DISPATCH` (called by
+    """Add :func:`xla_cpu_defaults` to ``$XLA_FLAGS`` and apply :data:`SYNC_CPU_DISPATCH` (called by
     ``import musculax``); returns whether the flags are in effect.
 
     Nothing is changed where it cannot take effect or is not wanted: once JAX has started its
@@ -113,10 +129,11 @@ def apply_xla_defaults() -> bool:
     if xla_bridge.backends_are_initialized():
         return xla_defaults_applied
     flags = os.environ.get("XLA_FLAGS", "")
-    add = [f for f in XLA_CPU_DEFAULTS if f.split("=", 1)[0] not in flags]
+    defaults = xla_cpu_defaults()
+    add = [f for f in defaults if f.split("=", 1)[0] not in flags]
     if add:
         os.environ["XLA_FLAGS"] = " ".join([flags] + add).strip()
-    xla_defaults_applied = all(f in os.environ.get("XLA_FLAGS", "").split() for f in XLA_CPU_DEFAULTS)
+    xla_defaults_applied = all(f in os.environ.get("XLA_FLAGS", "").split() for f in defaults)
     if os.environ.get("MUSCULAX_SYNC_DISPATCH", "1").strip() != "0":
         jax.config.update(*SYNC_CPU_DISPATCH)
         sync_dispatch_applied = True
