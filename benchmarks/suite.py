@@ -255,7 +255,7 @@ def _rk4_in_subprocess(name, steps, repeats, src=None, timeout=1800):
         # $XLA_FLAGS (the child would inherit them; f8b14e9 set none)
         from musculax import cache
         if cache.xla_defaults_applied:
-            kept = [f for f in env.get("XLA_FLAGS", "").split() if f not in cache.XLA_CPU_DEFAULTS]
+            kept = [f for f in env.get("XLA_FLAGS", "").split() if f not in cache.xla_cpu_defaults()]
             env["XLA_FLAGS"] = " ".join(kept)
     try:
         out = subprocess.run([sys.executable, "-c", RK4_SNIPPET, name, str(steps), str(repeats), str(MODELS)],
