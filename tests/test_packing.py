@@ -84,9 +84,9 @@ def test_one_program_per_structure_and_the_cache_follows_the_model():
     Ma, Mb = mx.mass_matrix(a, q), mx.mass_matrix(b, q)
     assert mx.mass_matrix.looped._cache_size() == n               # no new compile
     assert not np.allclose(np.asarray(Ma), np.asarray(Mb))        # and b's own numbers, not a's
-    # to rounding, as in the one-trip test above (1e-13 relative): the call runs as a one-trip loop, another
-    # compiled program, and on some CPUs the two round an entry differently (AMD EPYC, session 23: 1.4e-16)
-    np.testing.assert_allclose(np.asarray(Mb), np.asarray(mx.mass_matrix.plain(b, q)), rtol=1e-13, atol=0)
+    # to a few ulps: the call runs as a one-trip loop, another compiled program, and on some CPUs the two round
+    # an entry of this 2x2 matrix differently (AMD EPYC, session 23: 1.4e-16; bitwise on the CPU before)
+    np.testing.assert_allclose(np.asarray(Mb), np.asarray(mx.mass_matrix.plain(b, q)), rtol=1e-15, atol=0)
     key = id(b)
     assert key in packing._PACKED and packing.pack(b)[0] is packing._PACKED[key][1]
     del b
