@@ -4,7 +4,12 @@ each kernel charged to the musculax line that emitted it (the HLO's stack-frame 
     PYTHONPATH=src .venv/bin/python benchmarks/profile_kernels.py --model leg6dof9musc [--batch 1000] [--depth 1]
 
 Profiles the muscle-driven derivative (all four pipeline stages: ``pipeline.forward`` with the muscle state,
-controls 0.2), or with ``--program fd`` forward dynamics from joint torques, vmapped over ``--batch`` random states of an OpenSim model in ``../shared/models``. Times are
+controls 0.2), or with ``--program fd`` forward dynamics from joint torques, vmapped over ``--batch`` random states
+of an OpenSim model in ``../shared/models``; or with ``--program rk4`` ``--steps`` muscle-driven RK4 steps of
+``simulate`` (1 ms, from the batch's first state), per step. A one-state derivative run as its own program is not
+what a simulation runs: XLA:CPU executes a program kernel by kernel but compiles a small loop's body as one
+function, so the same derivative costs several times less inside ``simulate``'s loop (arm26: ~1.1 ms against
+~0.23 ms per evaluation, docs/BENCHMARKS.md, session 24); profile ``rk4`` for where a simulation's time goes. Times are
 exclusive (a kernel nested in a loop or call is not counted again in its parent), per call of the program,
 summed over the kernels of each line; "?" collects the kernels XLA made without a source location (layout
 copies, loop bookkeeping). Pin it to a core (``taskset -c 0``); the proportions are what to read, the trace
@@ -116,9 +121,11 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=1000)
     ap.add_argument("--depth", type=int, default=1, help="source frames per entry (1: the emitting line)")
     ap.add_argument("--top", type=int, default=30)
-    ap.add_argument("--program", choices=("derivative", "fd"), default="derivative",
+    ap.add_argument("--program", choices=("derivative", "fd", "rk4"), default="derivative",
                     help="derivative: the muscle-driven state derivative; fd: forward dynamics q̈(q, q̇, τ) "
-                         "without muscle forces (the performance suite's vmap case)")
+                         "without muscle forces (the performance suite's vmap case); rk4: simulate's muscle-driven "
+                         "RK4 loop, per step")
+    ap.add_argument("--steps", type=int, default=50, help="RK4 steps of --program rk4")
     a = ap.parse_args(argv)
     import warnings
 
@@ -145,18 +152,31 @@ def main(argv=None):
         what = "forward dynamics"
         f = jax.jit(jax.vmap(lambda q, qd, t: pipeline.forward(model, q, qd, t).qdd))
         args = (q, qd, 0.1 * jnp.ones_like(q))
+    elif a.program == "rk4":
+        B, what = a.steps, f"muscle-driven RK4 steps of 1 ms (the first of {B} states)"
+        f = jax.jit(lambda s: mx.simulate(model, s, dt=1e-3, n_steps=a.steps, controls=u[0], integrator="rk4").q)
+        args = (s0,)
     else:
         what = "muscle-driven derivative"
         f = jax.jit(jax.vmap(derivative))
         args = (q, qd, act, fib, u)
+    unit = "step" if a.program == "rk4" else "state"
     wall = timed_call(f, args, 5, stat=min) / B * 1e6
     tot, names, total = kernel_times(f, args, depth=a.depth)
-    print(f"{a.model} ({a.muscle_mass}), {what} over {B} states: {wall:.2f} us per state "
-          f"untraced (best of 5); kernels {total / B / 1e3:.2f} us per state traced")
-    print("| us per state | share | kernels | source |\n|---:|---:|---:|---|")
-    for src, ns in sorted(tot.items(), key=lambda kv: -kv[1])[:a.top]:
-        print(f"| {ns / B / 1e3:.3f} | {ns / total:.1%} | {len(names[src])} | {src} |")
+    print(f"{a.model} ({a.muscle_mass}), {what} over {B} {unit}s: {wall:.2f} us per {unit} "
+          f"untraced (best of 5); kernels {total / B / 1e3:.2f} us per {unit} traced")
+    print(share_table(f"us per {unit}", "kernels", {s: ns / B / 1e3 for s, ns in tot.items()},
+                      {s: len(n) for s, n in names.items()}, a.top, "{:.3f}"))
     return 0
+
+
+def share_table(what, count_name, amounts, counts, top, fmt="{:.1f}"):
+    """A markdown table of the ``top`` largest ``amounts`` ({source: amount}) with their share and count."""
+    total = sum(amounts.values())
+    out = [f"| {what} | share | {count_name} | source |", "|---:|---:|---:|---|"]
+    for src, v in sorted(amounts.items(), key=lambda kv: -kv[1])[:top]:
+        out.append(f"| {fmt.format(v)} | {v / total:.1%} | {counts[src]} | {src} |")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":
