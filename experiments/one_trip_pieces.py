@@ -8,8 +8,8 @@ pieces inside it as the bodies of loops of one trip whose count XLA cannot see, 
 unbatched under ``vmap`` by :func:`musculax.wrapping.loops.batch_all`. Each loop sits inside a
 ``jax.custom_jvp`` whose rule is the plain function's jvp, so forward and reverse mode never meet the loop.
 Closed-over tracers become operands (``jax.closure_convert``), so derivatives with respect to them are exact.
-The pieces are patched in at run time (``paths.wrapped._over_group``, ``dynamics.assembly``'s inertial
-groups).
+The pieces are patched in at run time (``paths.wrapped._over_group``, and ``kind_mass_points`` as
+``dynamics.assembly`` calls it for its inertial groups).
 
 Each case's program is compiled twice in one process, with the pieces on and off. Both are then called
 alternately ``ROUNDS`` times, which gives min / median per step (or per state), the ratio, both compile times and
@@ -35,7 +35,8 @@ import numpy as np
 import musculax as mx
 from musculax import pipeline
 from musculax.dynamics import assembly
-from musculax.paths import kind_mass_points, muscle_subset, path_points
+from musculax.packing import _one_trip
+from musculax.paths import kind_mass_points
 from musculax.paths import wrapped as wrapped_paths
 from musculax.wrapping.loops import batch_all
 
@@ -63,16 +64,7 @@ def staged(f):
         @jax.custom_jvp
         def g(*ops):
             n = _trip_count(jax.tree_util.tree_leaves(ops))
-            if n is None:
-                return fj(*ops)
-            out = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(fj, *ops))
-
-            def body(carry):
-                i, o, _ = carry
-                o, _ = jax.lax.optimization_barrier((o, i))
-                return i + 1, o, fj(*o)
-
-            return jax.lax.while_loop(lambda c: c[0] < n, body, (jnp.zeros((), jnp.int32), ops, out))[2]
+            return fj(*ops) if n is None else _one_trip(fj, n, ops)   # the public single calls' loop
 
         @g.defjvp
         def _(primals, tangents):
@@ -87,30 +79,13 @@ def _patch():
     plain_over_group = wrapped_paths._over_group
 
     def over_group(f, in_axes, *args):
-        return plain_over_group(staged(f) if ON["value"] else f, in_axes, *args)
+        return plain_over_group(staged(f), in_axes, *args)
 
-    def inertia_position(model, kin):
-        out = []
-        for kind, rows in assembly.inertial_groups(model):
-            sub = muscle_subset(model, rows)
-            out.append(path_points(sub, kin) if kind == "straight" else
-                       staged(lambda k, sub=sub, kind=kind: kind_mass_points(sub, kind, k))(kin))
-        return tuple(out)
-
-    def inertia_velocity(model, kin, inertia):
-        out = []
-        for (kind, rows), pos in zip(assembly.inertial_groups(model), inertia):
-            sub = muscle_subset(model, rows)
-            if kind == "straight":
-                bias = path_points(sub, kin).bias
-            else:
-                bias = staged(lambda k, sub=sub, kind=kind: kind_mass_points(sub, kind, k, jacobian=False).bias)(kin)
-            out.append(type(pos)(pos.x, pos.jac, bias, pos.mask, pos.wrap))
-        return tuple(out)
+    def mass_points(sub, kind, kin, **kw):   # dynamics.assembly's inertial groups, one piece each
+        return staged(lambda k: kind_mass_points(sub, kind, k, **kw))(kin)
 
     wrapped_paths._over_group = over_group
-    assembly.muscle_inertia_position = inertia_position
-    assembly.muscle_inertia_velocity = inertia_velocity
+    assembly.kind_mass_points = mass_points
 
 
 def _case(name):
