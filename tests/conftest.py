@@ -57,6 +57,7 @@ SLOW_FIRST = {
     "test_wrap_forces.py": 62, "test_muscles_equilibrium.py": 59, "test_cache.py": 56, "test_rajagopal.py": 54,
     "test_viz.py": 53, "test_osim_loader.py": 51, "test_dynamics.py": 50, "test_muscles_curves.py": 48,
     "test_path_point_types.py": 41,
+    "test_staging.py": 55,
 }
 
 

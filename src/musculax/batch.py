@@ -36,6 +36,7 @@ import numpy as np
 from jax.experimental import multihost_utils
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from . import staging
 from .errors import ModelError
 from .integrators import State, Trajectory, check_controls, check_result, check_run, check_state, rollout
 from .integrators.controls import prepare_batched_controls, prepare_controls
@@ -104,7 +105,10 @@ def _batched(model, s0, tau, ctl, params, dt, t0, n_steps, integrator, tau_fn, t
         m = dataclasses.replace(model, **dict(zip(param_names, p))) if param_names else model
         return rollout(m, s, tau_i, ctl_i, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy, max_steps)
 
-    return jax.vmap(one, (0, 0 if tau_batched else None, 0 if ctl_batched else None, 0))(s0, tau, ctl, params)
+    # no pieces (musculax.staging) in batched programs: there they measured 0.87-0.89x (leg6dof9musc with
+    # physiological mass, forward dynamics over 1000 states; benchmarks/bench_pieces.py, session 25)
+    with staging.no_pieces():
+        return jax.vmap(one, (0, 0 if tau_batched else None, 0 if ctl_batched else None, 0))(s0, tau, ctl, params)
 
 
 def _per_trajectory(name, x, flag, B, n_steps, width, labels=""):

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from . import muscles
+from . import muscles, staging
 from .data import Data, make_data
 from .dynamics import assembly
 from .errors import ModelError
@@ -32,25 +32,31 @@ from .kinematics import kinematics_position, kinematics_velocity
 from .paths import path_lengths
 
 
-def fwd_position(model, d: Data, lengths: bool = False) -> Data:
-    """Position stage: kinematics, inertial mass points' ``J_kq``, ``M``; ``L``, ``J_Lq`` if ``lengths``."""
-    kin = kinematics_position(model, d.q)
-    inertia = assembly.muscle_inertia_position(model, kin)
+def _lengths_and_jacobians(model, kin):
+    return path_lengths(model, kin, speed=True)
+
+
+def fwd_position(model, d: Data, lengths: bool = False, pieces: bool = False) -> Data:
+    """Position stage: kinematics, inertial mass points' ``J_kq``, ``M``; ``L``, ``J_Lq`` if ``lengths``.
+    ``pieces``: kinematics, mass points and lengths each as one compiled function (:mod:`.staging`)."""
+    kin = staging.run(pieces, kinematics_position)(model, d.q)
+    inertia = staging.run(pieces, assembly.muscle_inertia_position)(model, kin)
     M = assembly.skeleton_mass_matrix(model, kin)
     dM = assembly.muscle_mass_matrix(model, inertia)
     M = M if dM is None else M + dM
     L = JL = JS = None
     if lengths and model.n_muscles:
-        L, JL, JS = path_lengths(model, kin, speed=True)
+        L, JL, JS = staging.run(pieces, _lengths_and_jacobians)(model, kin)
     return dataclasses.replace(d, kin=kin, inertia=inertia, M=M, length=L, length_jac=JL,
                                lengthening_jac=None if JS is JL else JS)
 
 
-def fwd_velocity(model, d: Data) -> Data:
-    """Velocity stage: twists, ``J̇ q̇`` of bodies and mass points, ``L̇``, the bias force ``f``."""
+def fwd_velocity(model, d: Data, pieces: bool = False) -> Data:
+    """Velocity stage: twists, ``J̇ q̇`` of bodies and mass points, ``L̇``, the bias force ``f``.
+    ``pieces``: kinematics and mass points each as one compiled function (:mod:`.staging`)."""
     qd = jnp.zeros_like(d.q) if d.qd is None else d.qd
-    kin = kinematics_velocity(model, d.kin, d.q, qd)
-    inertia = assembly.muscle_inertia_velocity(model, kin, d.inertia)
+    kin = staging.run(pieces, kinematics_velocity)(model, d.kin, d.q, qd)
+    inertia = staging.run(pieces, assembly.muscle_inertia_velocity)(model, kin, d.inertia)
     f = assembly.skeleton_bias(model, kin) + assembly.passive_forces(model, d.q, qd)
     df = assembly.muscle_bias(model, inertia)
     f = f if df is None else f + df
@@ -146,22 +152,34 @@ def solve_spd(M, b):
     return jnp.stack(x)
 
 
-def fwd_acceleration(model, d: Data) -> Data:
-    """Acceleration stage: ``q̈ = M⁻¹ (f + τ + τ_act)`` (METHOD §4) by a Cholesky solve."""
+def fwd_acceleration(model, d: Data, pieces: bool = False) -> Data:
+    """Acceleration stage: ``q̈ = M⁻¹ (f + τ + τ_act)`` (METHOD §4) by a Cholesky solve (``pieces``: as one
+    compiled function, :mod:`.staging`)."""
     rhs = d.bias
     if d.tau is not None:
         rhs = rhs + d.tau
     if d.actuation is not None:
         rhs = rhs + d.actuation
-    return dataclasses.replace(d, qdd=solve_spd(d.M, rhs))
+    return dataclasses.replace(d, qdd=staging.run(pieces, solve_spd)(d.M, rhs))
 
 
-def forward(model, q, qd, tau=None, lengths: bool = False, activation=None, fiber=None, controls=None) -> Data:
+def forward(model, q, qd, tau=None, lengths: bool = False, activation=None, fiber=None, controls=None,
+            pieces: bool = False) -> Data:
     """All four stages at one state (unbatched: ``q``, ``qd``, ``tau`` (nq,); muscle state
     ``activation`` (na,), ``fiber`` (ne,); ``controls`` (n_act,)); returns the filled
     :class:`~musculax.data.Data`. The lengths are computed whenever the muscles pull. Wrap it in
     ``jax.jit`` (``jax.jit(forward)(model, q, qd)``); the public functions of
-    :mod:`musculax.dynamics` are jitted readers of it."""
+    :mod:`musculax.dynamics` are jitted readers of it. ``pieces`` (static): kinematics, lengths, mass
+    points, actuation and solve each as one compiled function (:mod:`.staging`; the integrators ask
+    :func:`.staging.wanted`)."""
+    p = pieces
     d = make_data(model, q, qd, tau, activation, fiber, controls)
-    d = fwd_position(model, d, lengths or muscles_active(model, d))
-    return fwd_acceleration(model, fwd_actuation(model, fwd_velocity(model, d)))
+    d = fwd_position(model, d, lengths or muscles_active(model, d), pieces=p)
+    d = staging.run(p, fwd_actuation)(model, fwd_velocity(model, d, pieces=p))
+    return fwd_acceleration(model, d, pieces=p)
+
+
+def derivative_fields(model, q, qd, tau, activation, fiber, controls, pieces=False):
+    """What a step reads of :func:`forward`: ``(q̈, ȧ, ṡ, T)`` (also the program :func:`.staging.wanted` weighs)."""
+    d = forward(model, q, qd, tau, False, activation, fiber, controls, pieces)
+    return d.qdd, d.activation_dot, d.fiber_dot, d.tendon_force

@@ -31,7 +31,8 @@ from ..muscles import default_activation, equilibrate
 from ..kinematics import kinematics_position
 from ..packing import model_function
 from ..paths import path_lengths
-from ..pipeline import forward
+from .. import staging
+from ..pipeline import derivative_fields
 from .adaptive import ADAPTIVE, DEFAULT_MAX_STEPS, SolverStats, check_accuracy, check_result, default_pair, rollout_adaptive
 from .controls import ControlWarning, Controls, prepare_controls  # noqa: F401 (ControlWarning: re-exported)
 
@@ -70,19 +71,31 @@ class Trajectory:
     stats: SolverStats | None = None
 
 
-def _state_derivative(model, state: State, tau, t, controls):
-    """``(ṡ, T)``: the state derivative and the tendon forces (``None`` without a muscle state)."""
-    d = forward(model, state.q, state.qd, tau, activation=state.activation, fiber=state.fiber, controls=controls)
+def _state_derivative(model, state: State, tau, t, controls, pieces=False):
+    """``(ṡ, T)``: the state derivative and the tendon forces (``None`` without a muscle state); ``pieces``:
+    the pipeline's pieces as compiled functions of their own (:mod:`..staging`)."""
+    args = (state.q, state.qd, tau, state.activation, state.fiber, controls)
+    qdd, adot, fdot, T = derivative_fields(model, *args, pieces=pieces)
     if state.activation is None:
-        return State(state.qd, d.qdd), None
-    return State(state.qd, d.qdd, d.activation_dot, d.fiber_dot), d.tendon_force
+        return State(state.qd, qdd), None
+    return State(state.qd, qdd, adot, fdot), T
 
 
 # The integrators evaluate the derivative at several places of one program (diffrax's initial-step
 # choice, first stage and stage loop; the outputs; RK4's stages are one scan body, one place). As a
 # nested jit it is traced and lowered once per program instead of once per place (arm26's wrapped
 # paths: ~5 s each); XLA still compiles every call site.
-_derivative = jax.jit(_state_derivative)
+_derivative_jit = jax.jit(_state_derivative, static_argnames="pieces")
+
+
+def _derivative(model, state: State, tau, t, controls):
+    """:func:`_state_derivative`, in pieces where a step would otherwise not be one compiled function
+    (:func:`..staging.wanted`, decided at trace time: a static argument, so that the nested jit's trace
+    cache keeps the two apart)."""
+    p = staging.wanted(model, derivative_fields, state.q, state.qd, tau, state.activation, state.fiber, controls)
+    return _derivative_jit(model, state, tau, t, controls, pieces=p)
+
+
 # What a fixed step differentiates through (reverse mode): the derivative's linearization is not
 # stored but recomputed from its inputs, so a step saves a few states per stage and the reverse
 # loop reads those instead of the model's intermediates (hundreds of arrays per stage, each one a
