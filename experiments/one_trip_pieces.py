@@ -1,5 +1,5 @@
-"""Pieces of a step as one compiled function each: a one-trip loop around each wrap group and each inertial
-mass-point group, against the plain program (issue 10 item 5; tried in session 24, not kept).
+"""Pieces of a step as one compiled function each (one-trip loops around wrap groups, mass-point groups or the
+pipeline's stages), against the plain program (issue 10 item 5; tried in sessions 24 and 25, not kept).
 
 XLA:CPU runs a program kernel by kernel but compiles the body of a small loop (at most
 ``xla_cpu_small_while_loop_byte_threshold`` bytes accessed, :mod:`musculax.cache`) as one function. A muscle-driven
@@ -8,22 +8,27 @@ pieces inside it as the bodies of loops of one trip whose count XLA cannot see, 
 unbatched under ``vmap`` by :func:`musculax.wrapping.loops.batch_all`. Each loop sits inside a
 ``jax.custom_jvp`` whose rule is the plain function's jvp, so forward and reverse mode never meet the loop.
 Closed-over tracers become operands (``jax.closure_convert``), so derivatives with respect to them are exact.
-The pieces are patched in at run time (``paths.wrapped._over_group``, and ``kind_mass_points`` as
-``dynamics.assembly`` calls it for its inertial groups).
+The pieces are patched in at run time, chosen by name or preset (``--pieces``, :data:`PRESETS`): each wrap
+group (``paths.wrapped._over_group``), each inertial group's mass points (``kind_mass_points`` as
+``dynamics.assembly`` calls it), or the pipeline's own functions (kinematics, lengths, the inertial groups'
+position and velocity, the solve, the stages whole).
 
-Each case's program is compiled twice in one process, with the pieces on and off. Both are then called
+The library's own pieces (:mod:`musculax.staging`, which grew out of this experiment) are turned off
+(``MUSCULAX_PIECES=0``), so that only the patched ones differ. Each case's program is compiled twice in one
+process, with the pieces on and off. Both are then called
 alternately ``ROUNDS`` times, which gives min / median per step (or per state), the ratio, both compile times and
 the outputs' relative difference.
 
-Run:  PYTHONPATH=src .venv/bin/python experiments/one_trip_pieces.py [CASE ...] [--rounds N]
-      cases: legp_rk4 arm26_rk4 raj_rk4 legp_fd rajp_fd (default: legp_rk4 arm26_rk4)
-Results (2026-12-25, 2 cores) are in docs/BENCHMARKS.md, session 24.
+Run:  PYTHONPATH=src .venv/bin/python experiments/one_trip_pieces.py [CASE ...] [--rounds N] [--pieces P]
+      cases: legp_rk4 leg_rk4 arm26_rk4 raj_rk4 legp_fd leg_fd rajp_fd (default: legp_rk4 arm26_rk4)
+Results (2 cores) are in docs/BENCHMARKS.md: "wraps" in session 24, the other presets in session 25.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 import warnings
 from pathlib import Path
@@ -35,64 +40,101 @@ import numpy as np
 import musculax as mx
 from musculax import pipeline
 from musculax.dynamics import assembly
-from musculax.packing import _one_trip
 from musculax.paths import kind_mass_points
 from musculax.paths import wrapped as wrapped_paths
-from musculax.wrapping.loops import batch_all
+from musculax.staging import piece
 
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
 ON = {"value": False}
 
 
-def _trip_count(leaves):
-    """A traced 1 XLA cannot fold (2 where the first float element is NaN), unbatched under ``vmap``."""
-    for x in leaves:
-        if jnp.issubdtype(jnp.result_type(x), jnp.floating) and jnp.size(x):
-            x0 = jax.lax.stop_gradient(jnp.ravel(x)[0])
-            return 1 + (~batch_all(x0 == x0)).astype(jnp.int32)
-    return None
-
-
 def staged(f):
-    """``f`` as the body of a one-trip loop while :data:`ON` holds, with the derivatives of ``f``."""
+    """``f`` as a piece (:func:`musculax.staging.piece`, the one-trip loop this experiment first tried) while
+    :data:`ON` holds."""
     def call(*args):
-        if not ON["value"]:
-            return f(*args)
-        fc, consts = jax.closure_convert(f, *args)
-        fj = jax.jit(fc)
-
-        @jax.custom_jvp
-        def g(*ops):
-            n = _trip_count(jax.tree_util.tree_leaves(ops))
-            return fj(*ops) if n is None else _one_trip(fj, n, ops)   # the public single calls' loop
-
-        @g.defjvp
-        def _(primals, tangents):
-            return jax.jvp(fc, primals, tangents)
-
-        return g(*args, *consts)
+        return piece(f)(*args) if ON["value"] else f(*args)
 
     return call
 
 
-def _patch():
+def _stage(module, name):
+    """``module.name`` (a function of pytrees of arrays and static keyword arguments) as one piece."""
+    orig = getattr(module, name)
+
+    def piece(*args, **kw):
+        return staged(lambda *a: orig(*a, **kw))(*args)
+
+    setattr(module, name, piece)
+
+
+def _wrap_groups():
     plain_over_group = wrapped_paths._over_group
+    wrapped_paths._over_group = lambda f, in_axes, *args: plain_over_group(staged(f), in_axes, *args)
 
-    def over_group(f, in_axes, *args):
-        return plain_over_group(staged(f), in_axes, *args)
 
-    def mass_points(sub, kind, kin, **kw):   # dynamics.assembly's inertial groups, one piece each
-        return staged(lambda k: kind_mass_points(sub, kind, k, **kw))(kin)
+def _mass_point_groups():   # dynamics.assembly's inertial groups, one piece each
+    assembly.kind_mass_points = lambda sub, kind, kin, **kw: staged(lambda k: kind_mass_points(sub, kind, k, **kw))(kin)
 
-    wrapped_paths._over_group = over_group
-    assembly.kind_mass_points = mass_points
+
+def _assembly():
+    for name in ("skeleton_mass_matrix", "skeleton_bias", "muscle_mass_matrix", "muscle_bias"):
+        _stage(assembly, name)
+
+
+def _position_in_two():
+    """The position stage as two pieces: kinematics and lengths; mass points and mass matrix."""
+    import dataclasses
+
+    from musculax.kinematics import kinematics_position
+    from musculax.paths import path_lengths
+
+    def position(model, d, lengths=False):
+        def geometry(q):
+            kin = kinematics_position(model, q)
+            return kin, (path_lengths(model, kin, speed=True) if lengths and model.n_muscles else (None,) * 3)
+
+        def inertia(kin):
+            inertia = assembly.muscle_inertia_position(model, kin)
+            M = assembly.skeleton_mass_matrix(model, kin)
+            dM = assembly.muscle_mass_matrix(model, inertia)
+            return inertia, M if dM is None else M + dM
+
+        kin, (L, JL, JS) = staged(geometry)(d.q)
+        inertia, M = staged(inertia)(kin)
+        return dataclasses.replace(d, kin=kin, inertia=inertia, M=M, length=L, length_jac=JL,
+                                   lengthening_jac=None if JS is JL else JS)
+
+    pipeline.fwd_position = position
+
+
+#: the pieces: patch functions by name (pipeline's and assembly's own functions, staged whole)
+PIECES = {"wrap_groups": _wrap_groups, "mass_point_groups": _mass_point_groups, "assembly": _assembly,
+          "position_in_two": _position_in_two,
+          **{n: (lambda n=n: _stage(pipeline, n)) for n in ("kinematics_position", "kinematics_velocity",
+                                                          "path_lengths", "solve_spd", "fwd_velocity",
+                                                          "fwd_actuation", "fwd_acceleration")},
+          **{n: (lambda n=n: _stage(assembly, n)) for n in ("muscle_inertia_position", "muscle_inertia_velocity")}}
+_STAGES = ("kinematics_position", "kinematics_velocity", "path_lengths", "solve_spd", "muscle_inertia_position",
+           "muscle_inertia_velocity")
+#: named sets of pieces (session 24: "wraps"; session 25: the others)
+PRESETS = {
+    "wraps": ("wrap_groups", "mass_point_groups"),
+    "stages": _STAGES,
+    "more": _STAGES + ("fwd_actuation", "assembly"),
+    "coarse": ("position_in_two", "fwd_velocity", "fwd_actuation", "fwd_acceleration"),
+    "coarse_position": ("position_in_two", "kinematics_velocity", "muscle_inertia_velocity", "solve_spd"),
+    "coarse_velocity": ("kinematics_position", "path_lengths", "muscle_inertia_position", "fwd_velocity", "solve_spd"),
+    "stages_actuation": _STAGES + ("fwd_actuation",),
+    "stages_no_lengths": tuple(n for n in _STAGES if n != "path_lengths"),
+    "stages_no_lengths_wraps": tuple(n for n in _STAGES if n != "path_lengths") + ("wrap_groups",),
+}
 
 
 def _case(name):
     """``(function, args, units per call)`` of a named case."""
     warnings.simplefilter("ignore")
     rng = np.random.default_rng(0)
-    file = {"legp": "leg6dof9musc", "arm26": "arm26", "raj": "Rajagopal2016", "rajp": "Rajagopal2016"}[name.split("_")[0]]
+    file = {"leg": "leg6dof9musc", "legp": "leg6dof9musc", "arm26": "arm26", "raj": "Rajagopal2016", "rajp": "Rajagopal2016"}[name.split("_")[0]]
     mass = "physiological" if name.split("_")[0] in ("legp", "rajp") else None
     m = mx.load_osim(MODELS / f"{file}.osim", warn=False, muscle_mass=mass)
     if name.endswith("_rk4"):
@@ -138,8 +180,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cases", nargs="*", default=["legp_rk4", "arm26_rk4"])
     ap.add_argument("--rounds", type=int, default=15)
+    ap.add_argument("--pieces", default="wraps",
+                    help=f"a preset ({', '.join(PRESETS)}) or a comma-separated list of pieces ({', '.join(PIECES)})")
     a = ap.parse_args(argv)
-    _patch()
+    os.environ["MUSCULAX_PIECES"] = "0"    # the library's own pieces (musculax.staging) off: this patches its own
+    for name in PRESETS.get(a.pieces, a.pieces.split(",")):
+        PIECES[name]()
     for name in a.cases:
         print(json.dumps(run(name, a.rounds)), flush=True)
 
