@@ -107,9 +107,49 @@ def _position_in_two():
     pipeline.fwd_position = position
 
 
+def _inertia_with_assembly():
+    """The stages with each inertial part and its assembly as one piece: mass points and mass matrix (position);
+    kinematics' velocity, mass points' J̇ q̇ and the bias (velocity)."""
+    import dataclasses
+
+    from musculax.kinematics import kinematics_position, kinematics_velocity
+    from musculax.paths import path_lengths
+
+    def position(model, d, lengths=False, pieces=False):
+        def inertia(kin):
+            inertia = assembly.muscle_inertia_position(model, kin)
+            M = assembly.skeleton_mass_matrix(model, kin)
+            dM = assembly.muscle_mass_matrix(model, inertia)
+            return inertia, M if dM is None else M + dM
+
+        kin = staged(lambda q: kinematics_position(model, q))(d.q)
+        inertia, M = staged(inertia)(kin)
+        L = JL = JS = None
+        if lengths and model.n_muscles:
+            L, JL, JS = staged(lambda k: path_lengths(model, k, speed=True))(kin)
+        return dataclasses.replace(d, kin=kin, inertia=inertia, M=M, length=L, length_jac=JL,
+                                   lengthening_jac=None if JS is JL else JS)
+
+    def velocity(model, d, pieces=False):
+        qd = jnp.zeros_like(d.q) if d.qd is None else d.qd
+
+        def bias(kin, inertia0):
+            kin = kinematics_velocity(model, kin, d.q, qd)
+            inertia = assembly.muscle_inertia_velocity(model, kin, inertia0)
+            f = assembly.skeleton_bias(model, kin) + assembly.passive_forces(model, d.q, qd)
+            df = assembly.muscle_bias(model, inertia)
+            return kin, inertia, f if df is None else f + df
+
+        kin, inertia, f = staged(bias)(d.kin, d.inertia)
+        J = d.length_jac if d.lengthening_jac is None else d.lengthening_jac
+        return dataclasses.replace(d, qd=qd, kin=kin, inertia=inertia, bias=f, lengthening=None if J is None else J @ qd)
+
+    pipeline.fwd_position, pipeline.fwd_velocity = position, velocity
+
+
 #: the pieces: patch functions by name (pipeline's and assembly's own functions, staged whole)
 PIECES = {"wrap_groups": _wrap_groups, "mass_point_groups": _mass_point_groups, "assembly": _assembly,
-          "position_in_two": _position_in_two,
+          "position_in_two": _position_in_two, "inertia_with_assembly": _inertia_with_assembly,
           **{n: (lambda n=n: _stage(pipeline, n)) for n in ("kinematics_position", "kinematics_velocity",
                                                           "path_lengths", "solve_spd", "fwd_velocity",
                                                           "fwd_actuation", "fwd_acceleration")},
@@ -125,6 +165,7 @@ PRESETS = {
     "coarse_position": ("position_in_two", "kinematics_velocity", "muscle_inertia_velocity", "solve_spd"),
     "coarse_velocity": ("kinematics_position", "path_lengths", "muscle_inertia_position", "fwd_velocity", "solve_spd"),
     "stages_actuation": _STAGES + ("fwd_actuation",),
+    "assembled_actuation": ("inertia_with_assembly", "fwd_actuation", "solve_spd"),
     "stages_no_lengths": tuple(n for n in _STAGES if n != "path_lengths"),
     "stages_no_lengths_wraps": tuple(n for n in _STAGES if n != "path_lengths") + ("wrap_groups",),
 }
