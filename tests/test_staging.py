@@ -6,6 +6,7 @@ around the plain function, so values agree to rounding (XLA fuses differently ac
 1e-13 relative allows for that) and derivatives, which never enter the loop (the piece's jvp rule is the
 plain function's), are the plain program's exactly."""
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -85,3 +86,28 @@ def test_jaxpr_bytes_counts_reads_and_writes():
     # an inner jit counts its body in place of the call
     inner = jax.make_jaxpr(lambda x: jax.jit(lambda y: 2.0 * y + 1.0)(x))(jnp.ones(1000)).jaxpr
     assert staging.jaxpr_bytes(inner) == 2 * (8000 + 8 + 8000)
+
+
+def test_pieces_keep_derivatives_in_model_parameters(monkeypatch):
+    # mass-point masses and body masses as traced parameters (inside each piece they are operands), pieces
+    # forced on against off: the same gradient of the state derivative
+    arm = mx.models.arm()
+    ms = arm.muscles
+    s0 = mx.State(jnp.array([0.3, 0.6]), jnp.array([0.5, -0.2]), jnp.full(ms.n, 0.1), jnp.full(ms.n_state, 0.1))
+    u = 0.05 * jnp.ones(arm.n_actuators)
+
+    def grads(env):
+        monkeypatch.setenv("MUSCULAX_PIECES", env)
+        staging._DECIDED.clear()
+        jax.clear_caches()
+
+        def f(mp_mass, body_mass):
+            m = dataclasses.replace(arm, mp_mass=mp_mass, body_mass=body_mass)
+            return jnp.sum(mx.derivative(m, s0, controls=u).qd ** 2)
+
+        return jax.grad(f, argnums=(0, 1))(arm.mp_mass, arm.body_mass)
+
+    on, off = grads("1"), grads("0")
+    assert float(jnp.max(jnp.abs(off[0]))) > 0.0      # the mass points' masses do enter q̈
+    for a, b in zip(on, off):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
