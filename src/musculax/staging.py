@@ -37,11 +37,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import cache
+from .packing import ONE_TRIP_MAX_NQ, _one_trip
 from .wrapping.loops import batch_all
 
 #: the decisions of :func:`wanted` by (model structure, argument pattern)
 _DECIDED: dict = {}
-#: set while :func:`wanted` compiles the plain program it weighs (which must not consult itself)
+#: set while :func:`wanted` traces the plain program it weighs (which must not consult itself)
 _MEASURING = [False]
 
 
@@ -59,8 +60,6 @@ def _trip_count(leaves):
 def piece(f):
     """``f`` (a function of pytrees of arrays) whose calls run as the body of a one-trip loop, with ``f``'s
     values and derivatives."""
-    from .packing import _one_trip
-
     def call(*args):
         fc, consts = jax.closure_convert(f, *args)
         fj = jax.jit(fc)
@@ -149,7 +148,6 @@ def wanted(model, fn, *args, **static) -> bool:
         return False
     if env == "1":
         return True
-    from .packing import ONE_TRIP_MAX_NQ
     if model.nq > ONE_TRIP_MAX_NQ or any(mode == "exact" for _, _, mode, _ in model.wrap_groups):
         return False
     key = (_key((model, args)), fn, tuple(sorted(static.items())))
