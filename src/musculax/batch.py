@@ -105,8 +105,8 @@ def _batched(model, s0, tau, ctl, params, dt, t0, n_steps, integrator, tau_fn, t
         m = dataclasses.replace(model, **dict(zip(param_names, p))) if param_names else model
         return rollout(m, s, tau_i, ctl_i, dt, t0, n_steps, integrator, tau_fn, outputs, accuracy, max_steps)
 
-    # no pieces (musculax.staging) in batched programs: there they measured 0.87-0.89x (leg6dof9musc with
-    # physiological mass, forward dynamics over 1000 states; benchmarks/bench_pieces.py, session 25)
+    # no pieces (musculax.staging) in batched programs: a vmap of the pipeline over 1000 states with them ran
+    # 0.87-0.89x (leg6dof9musc with physiological mass; benchmarks/bench_pieces.py, session 25)
     with staging.no_pieces():
         return jax.vmap(one, (0, 0 if tau_batched else None, 0 if ctl_batched else None, 0))(s0, tau, ctl, params)
 

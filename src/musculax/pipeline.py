@@ -172,11 +172,10 @@ def forward(model, q, qd, tau=None, lengths: bool = False, activation=None, fibe
     :mod:`musculax.dynamics` are jitted readers of it. ``pieces`` (static): kinematics, lengths, mass
     points, actuation and solve each as one compiled function (:mod:`.staging`; the integrators ask
     :func:`.staging.wanted`)."""
-    p = pieces
     d = make_data(model, q, qd, tau, activation, fiber, controls)
-    d = fwd_position(model, d, lengths or muscles_active(model, d), pieces=p)
-    d = staging.run(p, fwd_actuation)(model, fwd_velocity(model, d, pieces=p))
-    return fwd_acceleration(model, d, pieces=p)
+    d = fwd_position(model, d, lengths or muscles_active(model, d), pieces=pieces)
+    d = staging.run(pieces, fwd_actuation)(model, fwd_velocity(model, d, pieces=pieces))
+    return fwd_acceleration(model, d, pieces=pieces)
 
 
 def derivative_fields(model, q, qd, tau, activation, fiber, controls, pieces=False):

@@ -3,8 +3,8 @@
 XLA:CPU runs a program kernel by kernel (0.1-2 µs of dispatch each), except the body of a while loop whose one
 iteration accesses at most ``xla_cpu_small_while_loop_byte_threshold`` bytes (400 kB, :mod:`.cache`), which it
 compiles as one function. ``simulate``'s step loop holds one derivative (RK4's four stages are one scan body).
-Where that derivative fits (leg6dof9musc without muscle mass: 315 kB) the step is one function; where it does not
-(with physiological muscle mass: 819 kB) every kernel of the step is dispatched on its own. There the pipeline
+Where that derivative fits (leg6dof9musc without muscle mass: 316 kB) the step is one function; where it does not
+(with physiological muscle mass: 885 kB) every kernel of the step is dispatched on its own. There the pipeline
 runs its pieces (kinematics, lengths, inertial mass points, actuation, solve) each as the body of a loop of one
 trip whose count XLA cannot fold, and each piece fits. leg6dof9musc's muscle-driven RK4 step with physiological
 mass: 1.0-1.9x faster, one process each (``experiments/one_trip_pieces.py``, ``benchmarks/bench_pieces.py``;
@@ -42,8 +42,8 @@ from .wrapping.loops import batch_all
 
 #: the decisions of :func:`wanted` by (model structure, argument pattern)
 _DECIDED: dict = {}
-#: set while :func:`wanted` traces the plain program it weighs (which must not consult itself)
-_MEASURING = [False]
+#: set inside :func:`no_pieces` (batched programs, and the plain program :func:`wanted` weighs)
+_OFF = [False]
 
 
 def _trip_count(leaves):
@@ -123,11 +123,11 @@ def jaxpr_bytes(jaxpr) -> int:
 @contextlib.contextmanager
 def no_pieces():
     """Trace the pipeline without pieces inside this block."""
-    old, _MEASURING[0] = _MEASURING[0], True
+    old, _OFF[0] = _OFF[0], True
     try:
         yield
     finally:
-        _MEASURING[0] = old
+        _OFF[0] = old
 
 
 def _key(tree):
@@ -135,12 +135,12 @@ def _key(tree):
     return treedef, tuple((jnp.shape(x), jnp.result_type(x).str) for x in leaves)
 
 
-def wanted(model, fn, *args, **static) -> bool:
-    """Whether the pipeline runs in pieces while tracing ``fn(model, *args, **static)`` (the plain derivative;
-    ``static``: its static keyword arguments), by the rules of the module docstring; decided once per model
-    structure and argument pattern, for the models that pass the static rules by one extra trace (no compile)
-    of the plain program: the leg6dof9musc derivative's takes 0.7 s."""
-    if _MEASURING[0]:
+def wanted(model, fn, *args) -> bool:
+    """Whether the pipeline runs in pieces while tracing ``fn(model, *args)`` (the plain derivative), by the
+    rules of the module docstring; decided once per model structure and argument pattern, for the models that
+    pass the static rules by one extra trace (no compile) of the plain program: the leg6dof9musc derivative's
+    takes 0.7 s."""
+    if _OFF[0]:
         return False
     env = os.environ.get("MUSCULAX_PIECES", "auto").strip()
     limit = _threshold()
@@ -150,11 +150,11 @@ def wanted(model, fn, *args, **static) -> bool:
         return True
     if model.nq > ONE_TRIP_MAX_NQ or any(mode == "exact" for _, _, mode, _ in model.wrap_groups):
         return False
-    key = (_key((model, args)), fn, tuple(sorted(static.items())))
+    key = (_key((model, args)), fn)
     hit = _DECIDED.get(key)
     if hit is None:
         with no_pieces():
-            closed = jax.make_jaxpr(lambda m, *a: fn(m, *a, **static))(model, *args)
+            closed = jax.make_jaxpr(fn)(model, *args)
         hit = _DECIDED[key] = jaxpr_bytes(closed.jaxpr) > JAXPR_BYTES_PER_BYTE * limit
     return hit
 
